@@ -1,0 +1,1 @@
+//! Contact-vector analysis (issue 4): being written.

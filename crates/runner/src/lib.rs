@@ -1,0 +1,1 @@
+//! Campaign runner (issues 3, 5): being written.
