@@ -1,1 +1,32 @@
-//! Campaign runner (issues 3, 5): being written.
+//! Campaign runner for disco (issues 3 and 5): campaign files → jobs, a durable SQLite job
+//! queue with leases, a worker pool with checkpoint/restart, and result queries.
+//!
+//! Layout, one idea per module:
+//! - [`campaign`]: TOML campaign files, validation with `file:line:col`, expansion into jobs;
+//! - [`spec`]: the fully resolved [`spec::JobSpec`] stored with each job;
+//! - [`identity`]: stable job ids (canonical JSON + FNV-1a);
+//! - [`results`]: rows the executor produces ([`results::Extract`], histograms, summary);
+//! - [`executor`]: the [`executor::Executor`] / [`executor::JobSink`] contract;
+//! - [`store`]: the database (one writer task, read-only pool), [`queue`]: queue transitions;
+//! - [`checkpoint`]: atomic checksummed checkpoint files; [`fsguard`]: no network filesystems;
+//! - [`scheduler`]: worker pool, leases, signals, progress; [`query`]: status/results/export;
+//! - [`table`]: json/csv/aligned output.
+
+pub mod campaign;
+pub mod checkpoint;
+pub mod executor;
+pub mod fsguard;
+pub mod identity;
+pub mod query;
+pub mod queue;
+pub mod results;
+pub mod scheduler;
+pub mod spec;
+pub mod store;
+pub mod table;
+
+pub use campaign::{Campaign, CampaignError};
+pub use executor::{Executor, JobError, JobSink};
+pub use results::{Extract, Histogram, JobSummary, StageEvent};
+pub use spec::{EndSpec, ExtractSpec, Fidelity, JobSpec, MaterialSpec, SampleSpec, ServoSpec, StageSpec, StrainRate};
+pub use store::Store;

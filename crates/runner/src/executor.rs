@@ -1,0 +1,87 @@
+//! The contract between the runner and the code that actually runs a job.
+//!
+//! The executor is synchronous, CPU-bound code. The runner calls [`Executor::execute`] on a
+//! dedicated blocking thread, once per attempt, and gives it a [`JobSink`] through which every
+//! result leaves. The sink forwards to the database's single writer task, in order.
+//!
+//! Rules the executor must follow:
+//! 1. Emit extracts with [`JobSink::extract`] in increasing cycle order. Re-emitting a cycle
+//!    (after a resume) replaces the row; rows after the resumed checkpoint's cycle are deleted
+//!    by the runner before `execute` is called, so a resume never duplicates or loses a row.
+//! 2. Call [`JobSink::wants_checkpoint`] at safe points (between cycles); when it says yes,
+//!    serialise the complete state (postcard) and call [`JobSink::checkpoint`]. The sink first
+//!    waits until every extract sent so far is committed, then writes the file: so a checkpoint
+//!    at cycle C always implies extracts ≤ C are in the database.
+//! 3. Poll [`JobSink::should_stop`] regularly (every few hundred cycles at least). When true
+//!    (SIGINT/SIGTERM, `disco cancel`, or the lease was lost), checkpoint and return
+//!    `Err(JobError::Interrupted)`.
+//! 4. On success return the [`JobSummary`]; the runner commits it together with
+//!    `status = done` in one transaction.
+//! 5. `resume` is the payload of the newest valid checkpoint (or `None`: start from scratch).
+//!    A resumed run must produce bit-identical results to an uninterrupted one, so every piece
+//!    of state (RNG included) belongs in the checkpoint.
+//! 6. Use `tracing` freely: on the executor thread it goes to `<DB>.d/logs/<job>.log`.
+
+use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::spec::JobSpec;
+
+/// Why an attempt did not produce a summary.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JobError {
+    /// Stopped on request after checkpointing; the job becomes `interrupted` (or stays
+    /// `cancelled`) and does not count as a failed attempt.
+    #[error("interrupted")]
+    Interrupted,
+    /// A deterministic failure (numerical blow-up, invalid sample): the job is `failed`
+    /// immediately, with this text, no retry.
+    #[error("{0}")]
+    Fatal(String),
+    /// A possibly transient failure (I/O…): retried until `max_attempts`, then `failed`.
+    #[error("{0}")]
+    Retryable(String),
+}
+
+/// Runs jobs. Implemented by the physics executor (`execute.rs`) and by test executors.
+pub trait Executor: Send + Sync + 'static {
+    /// Run (or resume from `resume`, the newest valid checkpoint payload) one job to
+    /// completion. See the module documentation for the rules.
+    fn execute(
+        &self,
+        job: &JobSpec,
+        resume: Option<Vec<u8>>,
+        sink: &mut dyn JobSink,
+    ) -> Result<JobSummary, JobError>;
+}
+
+/// Where a running job sends its results. All methods are cheap except `checkpoint`
+/// (waits for the database, then writes and fsyncs a file) and `sample` on a miss.
+pub trait JobSink {
+    /// One extract and its histograms (may be empty).
+    fn extract(&mut self, e: Extract, h: Vec<Histogram>);
+
+    /// Persist the executor's complete state at `cycle`. Errors are reported back so the
+    /// executor can decide (normally: return `JobError::Retryable`).
+    fn checkpoint(&mut self, cycle: u64, state: Vec<u8>) -> Result<(), JobError>;
+
+    /// Current cycle and the best estimate of the total (for status, progress bars, ETA).
+    fn progress(&mut self, cycle: u64, cycles_total: u64);
+
+    /// A stage started (`end_cycle: None`) or ended.
+    fn stage(&mut self, ev: StageEvent);
+
+    /// Stop requested (signal, cancel, lost lease): checkpoint and return `Interrupted`.
+    fn should_stop(&self) -> bool;
+
+    /// Time for a checkpoint at `cycle` (every `--checkpoint-secs` seconds, or every K cycles
+    /// when configured), or a stop was requested.
+    fn wants_checkpoint(&self, cycle: u64) -> bool;
+
+    /// The prepared sample with `key` (normally `JobSpec::sample_key()`): loaded from the
+    /// `samples` table, or made by `make`, stored, and returned. Jobs of one process asking for
+    /// the same key wait for a single `make`.
+    fn sample(
+        &mut self,
+        key: &str,
+        make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
+    ) -> Result<Vec<u8>, JobError>;
+}

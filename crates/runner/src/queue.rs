@@ -1,0 +1,240 @@
+//! Durable job-queue transitions, as SQL run inside the writer's IMMEDIATE transactions.
+//!
+//! ```text
+//! queued ──claim──▶ running ──▶ done | failed | cancelled
+//!   ▲                  │  └─ graceful stop ─▶ interrupted ──claim──▶ running
+//!   └── retryable error (attempts < max) ──┘   lease expired (owner died) ──claim──▶ running
+//! ```
+//! A claim selects and updates in one `BEGIN IMMEDIATE` transaction, so two processes can
+//! never both take a job. Every later transition is guarded by `lease_owner = me AND status =
+//! 'running'`: a process that lost its lease (or whose job was cancelled) changes nothing.
+
+use sqlx::{Row, SqliteConnection};
+
+use crate::campaign::Campaign;
+use crate::store::{Claimed, Outcome};
+
+type R<T> = Result<T, sqlx::Error>;
+
+pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u64> {
+    sqlx::query(
+        "INSERT INTO campaigns (name, description, path, source, submitted_at) VALUES (?,?,?,?,?)
+         ON CONFLICT(name) DO UPDATE SET description = excluded.description, path = excluded.path,
+           source = excluded.source, submitted_at = excluded.submitted_at",
+    )
+    .bind(&c.name)
+    .bind(&c.description)
+    .bind(c.path.display().to_string())
+    .bind(&c.source)
+    .bind(now)
+    .execute(&mut *conn)
+    .await?;
+    let mut new = 0;
+    for (pos, j) in c.jobs.iter().enumerate() {
+        let spec = serde_json::to_string(j).map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
+        let r = sqlx::query(
+            "INSERT OR IGNORE INTO jobs (id, seq, test, load_path, mu, kn_r, spec, status, created_at, updated_at)
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, ?, 'queued', ?, ?)",
+        )
+        .bind(&j.id)
+        .bind(&j.test)
+        .bind(&j.load_path)
+        .bind(j.material.mu)
+        .bind(j.material.kn_r)
+        .bind(&spec)
+        .bind(now)
+        .bind(now)
+        .execute(&mut *conn)
+        .await?;
+        new += r.rows_affected();
+        sqlx::query("INSERT OR REPLACE INTO campaign_jobs (campaign, job, position) VALUES (?,?,?)")
+            .bind(&c.name)
+            .bind(&j.id)
+            .bind(pos as i64)
+            .execute(&mut *conn)
+            .await?;
+    }
+    Ok(new)
+}
+
+const IN_CAMPAIGN: &str = " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)";
+
+pub async fn claim(
+    conn: &mut SqliteConnection,
+    owner: &str,
+    lease_ms: i64,
+    campaign: Option<&str>,
+    now: i64,
+) -> R<Option<Claimed>> {
+    // Dead owners that used up their attempts: the job keeps killing its process.
+    let filter = if campaign.is_some() { IN_CAMPAIGN } else { "" };
+    let sql = format!(
+        "UPDATE jobs SET status = 'failed', lease_owner = NULL, updated_at = ?1,
+           error = COALESCE(error || '; ', '') || 'process died ' || attempts || ' times while running it (lease expired)'
+         WHERE status = 'running' AND lease_expires < ?1 AND attempts >= max_attempts{}",
+        if campaign.is_some() { " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?2)" } else { "" }
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    q.execute(&mut *conn).await?;
+
+    let sql = format!(
+        "SELECT id, spec, attempts FROM jobs
+         WHERE (status IN ('queued', 'interrupted') OR (status = 'running' AND lease_expires < ?)){filter}
+         ORDER BY seq LIMIT 1"
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let Some(row) = q.fetch_optional(&mut *conn).await? else { return Ok(None) };
+    let id: String = row.try_get("id")?;
+    let spec_json: String = row.try_get("spec")?;
+    let attempts: i64 = row.try_get::<i64, _>("attempts")? + 1;
+    sqlx::query(
+        "UPDATE jobs SET status = 'running', lease_owner = ?, lease_expires = ?, heartbeat = ?,
+           attempts = ?, started_at = COALESCE(started_at, ?), updated_at = ? WHERE id = ?",
+    )
+    .bind(owner)
+    .bind(now + lease_ms)
+    .bind(now)
+    .bind(attempts)
+    .bind(now)
+    .bind(now)
+    .bind(&id)
+    .execute(&mut *conn)
+    .await?;
+    Ok(Some(Claimed { id, spec_json, attempts }))
+}
+
+/// Extend the lease; false if it is no longer ours (expired and retaken, or cancelled).
+pub async fn heartbeat(
+    conn: &mut SqliteConnection,
+    job: &str,
+    owner: &str,
+    cycle: u64,
+    cycles_total: Option<u64>,
+    lease_ms: i64,
+    now: i64,
+) -> R<bool> {
+    let r = sqlx::query(
+        "UPDATE jobs SET heartbeat = ?, lease_expires = ?, cycle = ?, cycles_total = COALESCE(?, cycles_total),
+           updated_at = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
+    )
+    .bind(now)
+    .bind(now + lease_ms)
+    .bind(cycle as i64)
+    .bind(cycles_total.map(|c| c as i64))
+    .bind(now)
+    .bind(job)
+    .bind(owner)
+    .execute(&mut *conn)
+    .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// End an attempt. Returns false (and the caller rolls back) if the lease is not ours.
+pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<bool> {
+    const GUARD: &str = " WHERE id = ? AND lease_owner = ? AND status = 'running'";
+    let r = match outcome {
+        Outcome::Done { summary: s, cycle } => {
+            sqlx::query(
+                "INSERT OR REPLACE INTO job_summaries (job, phi_max_deg, phi_inf_deg, gamma_inf, e_inf, a_inf,
+                   a_n_inf, a_t_inf, eps_t_from, eps_t_to, cycle_from, cycle_to) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+            )
+            .bind(job)
+            .bind(s.phi_max_deg)
+            .bind(s.phi_inf_deg)
+            .bind(s.gamma_inf)
+            .bind(s.e_inf)
+            .bind(s.a_inf)
+            .bind(s.a_n_inf)
+            .bind(s.a_t_inf)
+            .bind(s.eps_t_from)
+            .bind(s.eps_t_to)
+            .bind(s.cycle_from.map(|c| c as i64))
+            .bind(s.cycle_to.map(|c| c as i64))
+            .execute(&mut *conn)
+            .await?;
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = 'done', error = NULL, lease_owner = NULL, lease_expires = NULL,
+                   cycle = ?, cycles_total = ?, finished_at = ?, updated_at = ?{GUARD}"
+            )))
+            .bind(*cycle as i64)
+            .bind(*cycle as i64)
+            .bind(now)
+            .bind(now)
+            .bind(job)
+            .bind(owner)
+            .execute(&mut *conn)
+            .await?
+        }
+        Outcome::Interrupted { cycle } => {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = 'interrupted', attempts = MAX(attempts - 1, 0), lease_owner = NULL,
+                   lease_expires = NULL, cycle = ?, updated_at = ?{GUARD}"
+            )))
+            .bind(*cycle as i64)
+            .bind(now)
+            .bind(job)
+            .bind(owner)
+            .execute(&mut *conn)
+            .await?
+        }
+        Outcome::Failed { error, retry } => {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = CASE WHEN ? AND attempts < max_attempts THEN 'queued' ELSE 'failed' END,
+                   error = ?, lease_owner = NULL, lease_expires = NULL,
+                   finished_at = CASE WHEN ? AND attempts < max_attempts THEN NULL ELSE ? END, updated_at = ?{GUARD}"
+            )))
+            .bind(*retry)
+            .bind(error)
+            .bind(*retry)
+            .bind(now)
+            .bind(now)
+            .bind(job)
+            .bind(owner)
+            .execute(&mut *conn)
+            .await?
+        }
+    };
+    Ok(r.rows_affected() == 1)
+}
+
+/// Cancel a job that has not finished. Returns its previous status, `None` if there is no such
+/// job or it was already done/cancelled. A running job is stopped by its owner at the next
+/// heartbeat (which fails), checkpointing first.
+pub async fn cancel(conn: &mut SqliteConnection, job: &str, now: i64) -> R<Option<String>> {
+    let prev: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?")
+        .bind(job)
+        .fetch_optional(&mut *conn)
+        .await?;
+    match prev.as_deref() {
+        Some("queued" | "running" | "interrupted" | "failed") => {
+            sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ?")
+                .bind(now)
+                .bind(now)
+                .bind(job)
+                .execute(&mut *conn)
+                .await?;
+            Ok(prev)
+        }
+        _ => Ok(None),
+    }
+}
+
+/// `--retry-failed`: failed jobs go back to queued with a fresh attempt budget.
+pub async fn retry_failed(conn: &mut SqliteConnection, campaign: Option<&str>, now: i64) -> R<u64> {
+    let sql = format!(
+        "UPDATE jobs SET status = 'queued', attempts = 0, error = NULL, finished_at = NULL, updated_at = ?
+         WHERE status = 'failed'{}",
+        if campaign.is_some() { IN_CAMPAIGN } else { "" }
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    Ok(q.execute(&mut *conn).await?.rows_affected())
+}

@@ -1,0 +1,198 @@
+//! The fully resolved description of one job.
+//!
+//! A [`JobSpec`] is what a campaign file expands to and what the database stores (as JSON in
+//! `jobs.spec`), so a daemon can run a job long after the campaign file has changed or gone.
+//! Every default has been applied except those the executor owns (fields left `Option`).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// How much effort a job spends; the executor maps this to sample size / cycle budgets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Fidelity {
+    Draft,
+    #[default]
+    Standard,
+    Reference,
+}
+
+impl Fidelity {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Fidelity::Draft => "draft",
+            Fidelity::Standard => "standard",
+            Fidelity::Reference => "reference",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Fidelity> {
+        match s {
+            "draft" => Some(Fidelity::Draft),
+            "standard" => Some(Fidelity::Standard),
+            "reference" => Some(Fidelity::Reference),
+            _ => None,
+        }
+    }
+}
+
+/// One radius class of an inline size distribution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RadiusClass {
+    /// Disc radius (> 0).
+    pub r: f64,
+    /// Number of discs of this radius (> 0).
+    pub n: u32,
+}
+
+/// Which sample a job starts from. Jobs whose `SampleSpec` (and material, see
+/// [`JobSpec::sample_key`]) agree share one prepared sample in the `samples` table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleSpec {
+    /// A distribution name (`thesis-1000`, `gap-graded-500`, …), a radii CSV path as written in
+    /// the campaign, or `inline` when `radii` is given.
+    pub source: String,
+    /// `source` resolved against the campaign file's directory when it names a file.
+    pub path: Option<PathBuf>,
+    /// Inline size distribution (`[sample] radii = [{ r = .., n = .. }, ..]`).
+    pub radii: Option<Vec<RadiusClass>>,
+    /// Number of discs, when overriding the distribution's own count.
+    pub discs: Option<u32>,
+    /// Confining stress of the prepared sample, Pa, tension-positive (so negative).
+    pub sigma_n: f64,
+    /// Anisotropy of the prepared sample, σ22/σ11 (1 = isotropic).
+    pub k0: f64,
+    /// Seed of sample generation.
+    pub seed: u64,
+}
+
+/// Disc and contact properties.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaterialSpec {
+    /// Interparticle friction coefficient μ (≥ 0).
+    pub mu: f64,
+    /// Normal contact stiffness times radius, kn·r (> 0).
+    pub kn_r: f64,
+    /// ks/kn.
+    pub ks_over_kn: f64,
+    /// Disc density; `None` = executor default.
+    pub density: Option<f64>,
+    /// Contact cohesion (tensile strength), 0 = cohesionless.
+    pub cohesion: f64,
+    /// Contact damping coefficient; `None` = executor default.
+    pub beta: Option<f64>,
+}
+
+/// Measurement schedule defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExtractSpec {
+    /// Cycles between extracts; `None` = executor default.
+    pub every: Option<u64>,
+    /// Relax (let the assembly settle) before each extract.
+    pub relax: bool,
+    /// Orientation bins of the contact histograms.
+    pub bins: u32,
+}
+
+/// Prescribed strain rate per cycle; `e12` means ε̇12 = ε̇21.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct StrainRate {
+    pub e11: f64,
+    pub e22: f64,
+    pub e12: f64,
+}
+
+/// Servo stress targets (Pa, tension-positive), already resolved from `"sigma_n"` forms.
+/// `mean` is σn = (σ11 + σ22)/2. Components not given are not servo-controlled.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct ServoSpec {
+    pub s11: Option<f64>,
+    pub s22: Option<f64>,
+    pub s12: Option<f64>,
+    pub mean: Option<f64>,
+    /// Servo gain; `None` = executor default.
+    pub gain: Option<f64>,
+    /// Cycles over which targets are ramped from the current stress; `None` = executor default.
+    pub ramp_cycles: Option<u64>,
+}
+
+/// When a stage ends: the first condition met ends it. At least one is always present.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct EndSpec {
+    /// Total (job) deviatoric strain εt reached, in absolute value.
+    pub eps_t: Option<f64>,
+    /// Deviatoric strain increment within this stage reached, in absolute value.
+    pub d_eps_t: Option<f64>,
+    /// Number of cycles of this stage.
+    pub cycles: Option<u64>,
+    /// Steady state (constant stress ratio and volume) detected.
+    pub steady_state: bool,
+    /// The servo targets reached (e.g. an unload stage back to hydrostatic).
+    pub servo_reached: bool,
+    /// Hard cap on the stage's cycles (also an end condition on its own).
+    pub max_cycles: Option<u64>,
+}
+
+/// One stage of a load path: a boundary-control setting plus an end condition.
+///
+/// Cycle counts (`end.cycles`, `end.max_cycles`, `servo.ramp_cycles`, `extract_every`) and
+/// strain rates are stored as written: the executor applies [`JobSpec::cycles_scale`]
+/// (stiff discs need √10 times more cycles for the same strain).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageSpec {
+    pub name: String,
+    pub strain_rate: StrainRate,
+    pub servo: Option<ServoSpec>,
+    pub end: EndSpec,
+    /// Cycles between extracts in this stage (stage value, else `[extract] every`).
+    pub extract_every: Option<u64>,
+    /// Relax before extracts (stage value, else `[extract] relax`).
+    pub relax: bool,
+    /// Friction override for this stage (e.g. μ = 0 for compaction).
+    pub mu: Option<f64>,
+    /// End the job (failed) if the assembly becomes dynamic in this stage.
+    pub stop_if_dynamic: bool,
+}
+
+/// One job, fully resolved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobSpec {
+    /// Stable identity: see [`crate::identity`].
+    pub id: String,
+    /// Test label (Table 5.1's test number), part of identity.
+    pub test: Option<String>,
+    /// Free text, not part of identity.
+    pub remarks: Option<String>,
+    /// Seed of the job's own random streams.
+    pub seed: u64,
+    pub fidelity: Fidelity,
+    pub sample: SampleSpec,
+    pub material: MaterialSpec,
+    /// Name of the load path the stages came from.
+    pub load_path: String,
+    pub stages: Vec<StageSpec>,
+    pub extract: ExtractSpec,
+    /// Multiplier on cycle counts (and divisor of strain rates), see [`StageSpec`].
+    pub cycles_scale: f64,
+    /// The parameters the campaign set for this job (matrix and job rows), as given; for
+    /// `check`/`export`. Not part of identity (their effect is in the fields above).
+    pub params: BTreeMap<String, serde_json::Value>,
+}
+
+impl JobSpec {
+    /// Key of the prepared sample this job starts from: the sample spec plus the contact
+    /// stiffness it was compacted with. Friction is deliberately left out (compaction runs at
+    /// μ = 0; the executor does the final equilibrium at the job's μ after loading it).
+    pub fn sample_key(&self) -> String {
+        let v = serde_json::json!({
+            "sample": self.sample,
+            "kn_r": self.material.kn_r,
+            "ks_over_kn": self.material.ks_over_kn,
+            "density": self.material.density,
+            "fidelity": self.fidelity.as_str(),
+        });
+        crate::identity::hash_hex(&v, 16)
+    }
+}

@@ -1,0 +1,477 @@
+//! The SQLite results database: one writer task, a read-only reader pool.
+//!
+//! Why one writer: SQLite allows one writer at a time; funnelling every write of this process
+//! through one task (an mpsc of [`Op`]s) means our own writers never contend, extract inserts
+//! are batched into few transactions, and ordering is total (extracts sent before a checkpoint
+//! are committed before it is recorded). Every write transaction is `BEGIN IMMEDIATE`, so other
+//! processes (a second `disco submit`, a daemon) wait on `busy_timeout` instead of failing with
+//! a deadlock. WAL mode lets readers (`disco status` while a daemon runs) read without blocking
+//! or being blocked.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Connection, SqliteConnection};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::campaign::Campaign;
+use crate::checkpoint::{CheckpointDir, CheckpointMeta};
+use crate::queue;
+use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+
+/// How long a connection waits for another process's lock before giving up.
+pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{0}")]
+    NetworkFs(String),
+    #[error("database {}: {}", .0.display(), .1)]
+    Open(PathBuf, String),
+    #[error("database {} does not exist", .0.display())]
+    Missing(PathBuf),
+    #[error("database error: {0}")]
+    Sql(#[from] sqlx::Error),
+    #[error("database migration: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    #[error("database writer stopped")]
+    WriterGone,
+    #[error("{0}")]
+    Other(String),
+}
+
+pub type Result<T> = std::result::Result<T, StoreError>;
+
+/// Unix time in milliseconds.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+/// A job handed to a worker by [`Op::Claim`].
+#[derive(Debug, Clone)]
+pub struct Claimed {
+    pub id: String,
+    pub spec_json: String,
+    pub attempts: i64,
+}
+
+/// How an attempt ended, for [`Op::Finish`].
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    Done { summary: JobSummary, cycle: u64 },
+    Interrupted { cycle: u64 },
+    Failed { error: String, retry: bool },
+}
+
+/// Reply of a writer operation.
+#[derive(Debug)]
+pub enum Reply {
+    Unit,
+    Count(u64),
+    Bool(bool),
+    Claimed(Option<Claimed>),
+    Text(Option<String>),
+}
+
+/// Write operations; each is applied inside a `BEGIN IMMEDIATE` transaction (extract-like ops
+/// are batched several per transaction).
+#[derive(Debug)]
+pub enum Op {
+    Submit { campaign: Box<Campaign> },
+    Claim { owner: String, lease_ms: i64, campaign: Option<String> },
+    Heartbeat { job: String, owner: String, cycle: u64, cycles_total: Option<u64>, lease_ms: i64 },
+    /// Delete extracts/histograms after `cycle` (all when `None`): run before an attempt starts.
+    TrimAfter { job: String, cycle: Option<u64> },
+    Extract { job: String, e: Extract, h: Vec<Histogram> },
+    Stage { job: String, ev: StageEvent },
+    Checkpoint { meta: CheckpointMeta },
+    PutSample { key: String, spec: String, data: Vec<u8> },
+    Finish { job: String, owner: String, outcome: Outcome },
+    Cancel { job: String },
+    RetryFailed { campaign: Option<String> },
+    /// Barrier: replies once everything sent before it is committed; error if an earlier
+    /// unacknowledged write of `job` failed.
+    Flush { job: Option<String> },
+}
+
+impl Op {
+    fn batchable(&self) -> bool {
+        matches!(self, Op::Extract { .. } | Op::Stage { .. } | Op::Checkpoint { .. } | Op::Flush { .. })
+    }
+    fn job(&self) -> Option<&str> {
+        match self {
+            Op::Extract { job, .. } | Op::Stage { job, .. } => Some(job),
+            Op::Checkpoint { meta } => Some(&meta.job),
+            _ => None,
+        }
+    }
+}
+
+type ReplyTx = oneshot::Sender<std::result::Result<Reply, String>>;
+
+/// Cloneable handle to the writer task. Usable from async code (`call`) and from blocking
+/// executor threads (`call_blocking`, `send_blocking`).
+#[derive(Clone)]
+pub struct Writer {
+    tx: mpsc::Sender<(Op, Option<ReplyTx>)>,
+}
+
+impl Writer {
+    pub async fn call(&self, op: Op) -> Result<Reply> {
+        let (tx, rx) = oneshot::channel();
+        self.tx.send((op, Some(tx))).await.map_err(|_| StoreError::WriterGone)?;
+        rx.await.map_err(|_| StoreError::WriterGone)?.map_err(StoreError::Other)
+    }
+
+    /// Fire and forget (failures surface at the next `Flush` for that job).
+    pub async fn send(&self, op: Op) -> Result<()> {
+        self.tx.send((op, None)).await.map_err(|_| StoreError::WriterGone)
+    }
+
+    /// From a blocking thread (never from inside the async runtime).
+    pub fn call_blocking(&self, op: Op) -> Result<Reply> {
+        let (tx, rx) = oneshot::channel();
+        self.tx.blocking_send((op, Some(tx))).map_err(|_| StoreError::WriterGone)?;
+        rx.blocking_recv().map_err(|_| StoreError::WriterGone)?.map_err(StoreError::Other)
+    }
+
+    pub fn send_blocking(&self, op: Op) -> Result<()> {
+        self.tx.blocking_send((op, None)).map_err(|_| StoreError::WriterGone)
+    }
+}
+
+/// An open database.
+pub struct Store {
+    pub path: PathBuf,
+    pub writer: Writer,
+    /// Read-only pool for queries.
+    pub read: SqlitePool,
+    writer_task: Option<tokio::task::JoinHandle<()>>,
+}
+
+/// `<DB>.d`: checkpoints and logs live next to the database.
+pub fn data_dir(db: &Path) -> PathBuf {
+    let mut s = db.as_os_str().to_owned();
+    s.push(".d");
+    PathBuf::from(s)
+}
+
+fn base_options(path: &Path) -> SqliteConnectOptions {
+    SqliteConnectOptions::new()
+        .filename(path)
+        .busy_timeout(BUSY_TIMEOUT)
+        .foreign_keys(true)
+}
+
+/// Open a read-only pool on an existing database (what `status`/`query` use).
+pub async fn open_read_pool(path: &Path) -> Result<SqlitePool> {
+    if !path.is_file() {
+        return Err(StoreError::Missing(path.to_path_buf()));
+    }
+    crate::fsguard::check_local(path).map_err(StoreError::NetworkFs)?;
+    let opts = base_options(path).read_only(true);
+    Ok(SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?)
+}
+
+impl Store {
+    /// Open (creating and migrating if needed) the database at `path` and start its writer.
+    pub async fn open(path: &Path) -> Result<Store> {
+        crate::fsguard::check_local(path).map_err(StoreError::NetworkFs)?;
+        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| StoreError::Open(path.to_path_buf(), e.to_string()))?;
+        }
+        let opts = base_options(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal);
+        let mut conn = SqliteConnection::connect_with(&opts).await?;
+        sqlx::migrate!("../../migrations").run(&mut conn).await?;
+        let read = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(base_options(path).read_only(true))
+            .await?;
+        let (tx, rx) = mpsc::channel(4096);
+        let task = tokio::spawn(writer_loop(conn, rx));
+        Ok(Store { path: path.to_path_buf(), writer: Writer { tx }, read, writer_task: Some(task) })
+    }
+
+    pub fn checkpoints(&self) -> CheckpointDir {
+        CheckpointDir::new(data_dir(&self.path).join("checkpoints"))
+    }
+
+    pub fn logs_dir(&self) -> PathBuf {
+        data_dir(&self.path).join("logs")
+    }
+
+    /// Insert a campaign's jobs (existing ids are left as they are). Returns how many jobs
+    /// were new.
+    pub async fn submit(&self, c: &Campaign) -> Result<u64> {
+        match self.writer.call(Op::Submit { campaign: Box::new(c.clone()) }).await? {
+            Reply::Count(n) => Ok(n),
+            _ => Ok(0),
+        }
+    }
+
+    /// Wait for every queued write, stop the writer, close the pools.
+    pub async fn close(mut self) -> Result<()> {
+        let _ = self.writer.call(Op::Flush { job: None }).await;
+        let Store { writer, read, writer_task, .. } = &mut self;
+        let (tx, _) = mpsc::channel(1);
+        *writer = Writer { tx };
+        if let Some(t) = writer_task.take() {
+            let _ = t.await;
+        }
+        read.close().await;
+        Ok(())
+    }
+}
+
+/// Writes that failed without anyone waiting for the reply, per job.
+type Failures = HashMap<String, String>;
+
+async fn writer_loop(mut conn: SqliteConnection, mut rx: mpsc::Receiver<(Op, Option<ReplyTx>)>) {
+    let failures = Arc::new(Mutex::new(Failures::new()));
+    let mut pending: Option<(Op, Option<ReplyTx>)> = None;
+    loop {
+        let first = match pending.take() {
+            Some(x) => x,
+            None => match rx.recv().await {
+                Some(x) => x,
+                None => break,
+            },
+        };
+        let mut batch = vec![first];
+        if batch[0].0.batchable() {
+            while batch.len() < 512 {
+                match rx.try_recv() {
+                    Ok(x) if x.0.batchable() => batch.push(x),
+                    Ok(x) => {
+                        pending = Some(x);
+                        break;
+                    }
+                    Err(_) => break,
+                }
+            }
+        }
+        let res = run_batch(&mut conn, &batch, &failures).await;
+        match res {
+            Ok(replies) => {
+                for ((op, tx), r) in batch.into_iter().zip(replies) {
+                    if let Some(tx) = tx {
+                        let _ = tx.send(r);
+                    } else if let (Err(e), Some(j)) = (r, op.job()) {
+                        if let Ok(mut f) = failures.lock() {
+                            f.entry(j.to_string()).or_insert(e);
+                        }
+                    }
+                }
+            }
+            Err(e) => {
+                let msg = e.to_string();
+                tracing::error!("database write failed: {msg}");
+                for (op, tx) in batch {
+                    if let Some(tx) = tx {
+                        let _ = tx.send(Err(msg.clone()));
+                    } else if let Some(j) = op.job() {
+                        if let Ok(mut f) = failures.lock() {
+                            f.entry(j.to_string()).or_insert(msg.clone());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let _ = conn.close().await;
+}
+
+/// Apply a batch in one IMMEDIATE transaction. Per-op logical results are returned; an SQL
+/// error aborts (rolls back) the whole batch.
+async fn run_batch(
+    conn: &mut SqliteConnection,
+    batch: &[(Op, Option<ReplyTx>)],
+    failures: &Arc<Mutex<Failures>>,
+) -> std::result::Result<Vec<std::result::Result<Reply, String>>, sqlx::Error> {
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+    let mut out = Vec::with_capacity(batch.len());
+    let mut rollback = false;
+    for (op, _) in batch {
+        match apply(conn, op, failures).await {
+            Ok(ApplyResult::Commit(r)) => out.push(Ok(r)),
+            Ok(ApplyResult::Rollback(r)) => {
+                // Only single-op batches (Finish) ask for a rollback.
+                rollback = true;
+                out.push(Ok(r));
+            }
+            Err(e) => {
+                let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
+                return Err(e);
+            }
+        }
+    }
+    if rollback {
+        sqlx::query("ROLLBACK").execute(&mut *conn).await?;
+    } else if let Err(e) = sqlx::query("COMMIT").execute(&mut *conn).await {
+        let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
+        return Err(e);
+    }
+    Ok(out)
+}
+
+pub(crate) enum ApplyResult {
+    Commit(Reply),
+    Rollback(Reply),
+}
+
+async fn apply(
+    conn: &mut SqliteConnection,
+    op: &Op,
+    failures: &Arc<Mutex<Failures>>,
+) -> std::result::Result<ApplyResult, sqlx::Error> {
+    use ApplyResult::Commit;
+    let now = now_ms();
+    Ok(match op {
+        Op::Submit { campaign } => Commit(Reply::Count(queue::submit(conn, campaign, now).await?)),
+        Op::Claim { owner, lease_ms, campaign } => {
+            Commit(Reply::Claimed(queue::claim(conn, owner, *lease_ms, campaign.as_deref(), now).await?))
+        }
+        Op::Heartbeat { job, owner, cycle, cycles_total, lease_ms } => Commit(Reply::Bool(
+            queue::heartbeat(conn, job, owner, *cycle, *cycles_total, *lease_ms, now).await?,
+        )),
+        Op::TrimAfter { job, cycle } => {
+            let c = cycle.map(|c| c as i64).unwrap_or(-1);
+            sqlx::query("DELETE FROM histograms WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+            sqlx::query("DELETE FROM extracts WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+            sqlx::query("DELETE FROM stages WHERE job = ? AND start_cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+            sqlx::query("UPDATE stages SET end_cycle = NULL, end_reason = NULL WHERE job = ? AND end_cycle > ?")
+                .bind(job).bind(c).execute(&mut *conn).await?;
+            if cycle.is_none() {
+                sqlx::query("DELETE FROM checkpoints WHERE job = ?").bind(job).execute(&mut *conn).await?;
+            }
+            if let Ok(mut f) = failures.lock() {
+                f.remove(job);
+            }
+            Commit(Reply::Unit)
+        }
+        Op::Extract { job, e, h } => {
+            insert_extract(conn, job, e, h).await?;
+            Commit(Reply::Unit)
+        }
+        Op::Stage { job, ev } => {
+            sqlx::query(
+                "INSERT INTO stages (job, stage, name, start_cycle, end_cycle, end_reason) VALUES (?,?,?,?,?,?)
+                 ON CONFLICT(job, stage) DO UPDATE SET name = excluded.name,
+                   end_cycle = COALESCE(excluded.end_cycle, stages.end_cycle),
+                   end_reason = COALESCE(excluded.end_reason, stages.end_reason)",
+            )
+            .bind(job)
+            .bind(ev.index as i64)
+            .bind(&ev.name)
+            .bind(ev.start_cycle as i64)
+            .bind(ev.end_cycle.map(|c| c as i64))
+            .bind(&ev.end_reason)
+            .execute(&mut *conn)
+            .await?;
+            Commit(Reply::Unit)
+        }
+        Op::Checkpoint { meta } => {
+            sqlx::query("INSERT OR REPLACE INTO checkpoints (job, cycle, path, crc, bytes, created_at) VALUES (?,?,?,?,?,?)")
+                .bind(&meta.job)
+                .bind(meta.cycle as i64)
+                .bind(meta.path.display().to_string())
+                .bind(meta.crc as i64)
+                .bind(meta.bytes as i64)
+                .bind(now)
+                .execute(&mut *conn)
+                .await?;
+            // Keep metadata in step with the files kept on disk.
+            sqlx::query(
+                "DELETE FROM checkpoints WHERE job = ? AND cycle NOT IN
+                 (SELECT cycle FROM checkpoints WHERE job = ? ORDER BY cycle DESC LIMIT ?)",
+            )
+            .bind(&meta.job)
+            .bind(&meta.job)
+            .bind(crate::checkpoint::KEEP as i64)
+            .execute(&mut *conn)
+            .await?;
+            Commit(Reply::Unit)
+        }
+        Op::PutSample { key, spec, data } => {
+            sqlx::query("INSERT OR IGNORE INTO samples (key, spec, data, created_at) VALUES (?,?,?,?)")
+                .bind(key)
+                .bind(spec)
+                .bind(data.as_slice())
+                .bind(now)
+                .execute(&mut *conn)
+                .await?;
+            Commit(Reply::Unit)
+        }
+        Op::Finish { job, owner, outcome } => {
+            let applied = queue::finish(conn, job, owner, outcome, now).await?;
+            if applied { Commit(Reply::Bool(true)) } else { ApplyResult::Rollback(Reply::Bool(false)) }
+        }
+        Op::Cancel { job } => Commit(Reply::Text(queue::cancel(conn, job, now).await?)),
+        Op::RetryFailed { campaign } => Commit(Reply::Count(queue::retry_failed(conn, campaign.as_deref(), now).await?)),
+        Op::Flush { job } => {
+            let err = job.as_ref().and_then(|j| failures.lock().ok().and_then(|f| f.get(j).cloned()));
+            match err {
+                Some(e) => Commit(Reply::Text(Some(e))),
+                None => Commit(Reply::Text(None)),
+            }
+        }
+    })
+}
+
+async fn insert_extract(
+    conn: &mut SqliteConnection,
+    job: &str,
+    e: &Extract,
+    h: &[Histogram],
+) -> std::result::Result<(), sqlx::Error> {
+    use crate::results::EXTRACT_REAL_COLUMNS as C;
+    let cols = C.join(", ");
+    let qs = vec!["?"; C.len()].join(", ");
+    let upd = C.iter().map(|c| format!("{c} = excluded.{c}")).collect::<Vec<_>>().join(", ");
+    let sql = format!(
+        "INSERT INTO extracts (job, cycle, stage, {cols}, quasi_static) VALUES (?, ?, ?, {qs}, ?)
+         ON CONFLICT(job, cycle) DO UPDATE SET stage = excluded.stage, {upd}, quasi_static = excluded.quasi_static"
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(job).bind(e.cycle as i64).bind(e.stage as i64);
+    for v in e.reals() {
+        q = q.bind(v.filter(|x| x.is_finite()));
+    }
+    q.bind(e.quasi_static.map(|b| b as i64)).execute(&mut *conn).await?;
+    if !h.is_empty() {
+        sqlx::query("DELETE FROM histograms WHERE job = ? AND cycle = ?").bind(job).bind(e.cycle as i64).execute(&mut *conn).await?;
+    }
+    for b in h {
+        sqlx::query("INSERT INTO histograms (job, cycle, bin, theta, count, fn_mean, ft_mean, l_mean) VALUES (?,?,?,?,?,?,?,?)")
+            .bind(job)
+            .bind(e.cycle as i64)
+            .bind(b.bin as i64)
+            .bind(b.theta)
+            .bind(b.count as i64)
+            .bind(b.fn_mean)
+            .bind(b.ft_mean)
+            .bind(b.l_mean)
+            .execute(&mut *conn)
+            .await?;
+    }
+    Ok(())
+}
+
+/// Read a stored sample blob.
+pub async fn get_sample(pool: &SqlitePool, key: &str) -> Result<Option<Vec<u8>>> {
+    Ok(sqlx::query_scalar::<_, Vec<u8>>("SELECT data FROM samples WHERE key = ?").bind(key).fetch_optional(pool).await?)
+}
+
+/// `PRAGMA integrity_check` result (`"ok"` when healthy).
+pub async fn integrity_check(pool: &SqlitePool) -> Result<String> {
+    let rows: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check").fetch_all(pool).await?;
+    Ok(rows.join("; "))
+}
