@@ -232,6 +232,8 @@ impl<'de> Deserialize<'de> for Target {
 
 /// `[[matrix]]`: every key but `zip` is a list (a scalar counts as a one-element list) and an
 /// axis of the cartesian product; each `zip` group is one axis whose lists vary together.
+/// Axes nest in alphabetical order of their names (first outermost; toml tables are sorted),
+/// zip groups innermost, in the order written; values in the order written.
 struct RawMatrix {
     axes: Vec<(String, Spanned<Value>)>,
     zips: Vec<Spanned<BTreeMap<String, Spanned<Value>>>>,
@@ -458,8 +460,13 @@ impl Campaign {
         let radii = raw.sample.get("radii").map(|v| parse_radii(&ctx, v)).transpose()?;
 
         // Check every load path once, independent of jobs (unknown `use`, missing end…).
+        // Stage values are resolved per job (servo targets depend on σn), but a path no job
+        // uses is still checked, with the default σn/K0.
+        let dflt_extract = ExtractSpec { every: None, relax: false, bins: 36 };
         for name in raw.load_paths.keys() {
-            flatten_stages(&ctx, &raw.load_paths, name, 0)?;
+            for s in flatten_stages(&ctx, &raw.load_paths, name, 0)? {
+                resolve_stage(&ctx, s, &dflt_extract, -2.0e6, 1.0)?;
+            }
         }
 
         // Expand: one Params override list per job, with the span of the row for errors.

@@ -1,0 +1,239 @@
+//! Read-side queries (read-only pool): status, friction angles, extracts, export to CSV.
+//! Each returns a [`Table`] whose columns are the INTERFACE.md keys, in that order.
+
+use std::path::Path;
+
+use serde_json::Value;
+use sqlx::sqlite::SqliteRow;
+use sqlx::{Row, SqlitePool};
+
+use crate::results::EXTRACT_REAL_COLUMNS;
+use crate::store::StoreError;
+use crate::table::{num, Table};
+
+type R<T> = Result<T, StoreError>;
+
+fn opt_text(r: &SqliteRow, c: &str) -> Value {
+    r.try_get::<Option<String>, _>(c).ok().flatten().map(Value::String).unwrap_or(Value::Null)
+}
+fn opt_real(r: &SqliteRow, c: &str) -> Value {
+    num(r.try_get::<Option<f64>, _>(c).ok().flatten())
+}
+fn opt_int(r: &SqliteRow, c: &str) -> Value {
+    r.try_get::<Option<i64>, _>(c).ok().flatten().map(Value::from).unwrap_or(Value::Null)
+}
+
+/// Restrict to a campaign's jobs, if given.
+fn scope(campaign: Option<&str>) -> &'static str {
+    if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" }
+}
+
+/// `disco status` rows: job, status, cycle, cycles_total, attempts, error (null unless
+/// failed), plus test and load_path for humans.
+pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
+    let sql = format!(
+        "SELECT j.id, j.status, j.cycle, j.cycles_total, j.attempts, j.error, j.test, j.load_path
+         FROM jobs j WHERE 1{} ORDER BY j.seq",
+        scope(campaign)
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let rows = q.fetch_all(pool).await?;
+    let columns = ["job", "status", "cycle", "cycles_total", "attempts", "error", "test", "load_path"];
+    Ok(Table {
+        columns: columns.iter().map(|s| s.to_string()).collect(),
+        rows: rows
+            .iter()
+            .map(|r| {
+                let status: String = r.try_get("status").unwrap_or_default();
+                vec![
+                    opt_text(r, "id"),
+                    Value::String(status.clone()),
+                    opt_int(r, "cycle"),
+                    opt_int(r, "cycles_total"),
+                    opt_int(r, "attempts"),
+                    if status == "failed" { opt_text(r, "error") } else { Value::Null },
+                    opt_text(r, "test"),
+                    opt_text(r, "load_path"),
+                ]
+            })
+            .collect(),
+    })
+}
+
+/// One row per job: friction angles and steady-state fabric from `job_summaries`.
+pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
+    let sql = format!(
+        "SELECT j.id, j.test, j.load_path, j.mu, j.kn_r, j.status, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf,
+                s.e_inf, s.a_inf, s.a_n_inf, s.a_t_inf
+         FROM jobs j LEFT JOIN job_summaries s ON s.job = j.id WHERE 1{} ORDER BY j.seq",
+        scope(campaign)
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let rows = q.fetch_all(pool).await?;
+    let columns = [
+        "job", "test", "load_path", "mu", "phi_mu_deg", "kn_r", "status", "phi_max_deg", "phi_inf_deg", "gamma_inf",
+        "e_inf", "a_inf", "a_n_inf", "a_t_inf",
+    ];
+    Ok(Table {
+        columns: columns.iter().map(|s| s.to_string()).collect(),
+        rows: rows
+            .iter()
+            .map(|r| {
+                let mu = r.try_get::<Option<f64>, _>("mu").ok().flatten();
+                vec![
+                    opt_text(r, "id"),
+                    opt_text(r, "test"),
+                    opt_text(r, "load_path"),
+                    num(mu),
+                    num(mu.map(|m| m.atan().to_degrees())),
+                    opt_real(r, "kn_r"),
+                    opt_text(r, "status"),
+                    opt_real(r, "phi_max_deg"),
+                    opt_real(r, "phi_inf_deg"),
+                    opt_real(r, "gamma_inf"),
+                    opt_real(r, "e_inf"),
+                    opt_real(r, "a_inf"),
+                    opt_real(r, "a_n_inf"),
+                    opt_real(r, "a_t_inf"),
+                ]
+            })
+            .collect(),
+    })
+}
+
+/// Resolve a user's job reference: exact id, unique id prefix, or test name (unique).
+pub async fn resolve_job(pool: &SqlitePool, r: &str) -> R<String> {
+    let exact: Option<String> = sqlx::query_scalar("SELECT id FROM jobs WHERE id = ?").bind(r).fetch_optional(pool).await?;
+    if let Some(id) = exact {
+        return Ok(id);
+    }
+    let like = format!("{}%", r.replace(['%', '_'], ""));
+    for (what, sql) in [
+        ("id prefix", "SELECT id FROM jobs WHERE id LIKE ? ORDER BY seq"),
+        ("test", "SELECT id FROM jobs WHERE test = ? ORDER BY seq"),
+    ] {
+        let arg = if what == "test" { r.to_string() } else { like.clone() };
+        let ids: Vec<String> = sqlx::query_scalar(sql).bind(arg).fetch_all(pool).await?;
+        match ids.len() {
+            0 => continue,
+            1 => return Ok(ids[0].clone()),
+            n => {
+                return Err(StoreError::Other(format!(
+                    "job `{r}` is ambiguous: {n} jobs match by {what} ({})",
+                    ids.join(", ")
+                )))
+            }
+        }
+    }
+    Err(StoreError::Other(format!("no job `{r}` (give a job id, a unique id prefix or a test name)")))
+}
+
+/// Extract rows of one job in cycle order (INTERFACE.md keys).
+pub async fn extracts(pool: &SqlitePool, job: &str) -> R<Table> {
+    let id = resolve_job(pool, job).await?;
+    let sql = format!(
+        "SELECT cycle, {}, quasi_static FROM extracts WHERE job = ? ORDER BY cycle",
+        EXTRACT_REAL_COLUMNS.join(", ")
+    );
+    let rows = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(&id).fetch_all(pool).await?;
+    let mut columns = vec!["cycle".to_string()];
+    columns.extend(EXTRACT_REAL_COLUMNS.iter().map(|s| s.to_string()));
+    columns.push("quasi_static".into());
+    Ok(Table {
+        columns,
+        rows: rows
+            .iter()
+            .map(|r| {
+                let mut v = vec![opt_int(r, "cycle")];
+                v.extend(EXTRACT_REAL_COLUMNS.iter().map(|c| opt_real(r, c)));
+                v.push(
+                    r.try_get::<Option<i64>, _>("quasi_static")
+                        .ok()
+                        .flatten()
+                        .map(|b| Value::Bool(b != 0))
+                        .unwrap_or(Value::Null),
+                );
+                v
+            })
+            .collect(),
+    })
+}
+
+/// Generic dump of a query as a table (column names from the result).
+async fn dump(pool: &SqlitePool, sql: &str, campaign: Option<&str>) -> R<Table> {
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql.to_string()));
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let rows = q.fetch_all(pool).await?;
+    use sqlx::Column;
+    let columns: Vec<String> = match rows.first() {
+        Some(r) => r.columns().iter().map(|c| c.name().to_string()).collect(),
+        None => Vec::new(),
+    };
+    let out = rows
+        .iter()
+        .map(|r| {
+            (0..columns.len())
+                .map(|i| {
+                    if let Ok(Some(x)) = r.try_get::<Option<i64>, _>(i) {
+                        Value::from(x)
+                    } else if let Ok(Some(x)) = r.try_get::<Option<f64>, _>(i) {
+                        num(Some(x))
+                    } else if let Ok(Some(x)) = r.try_get::<Option<String>, _>(i) {
+                        Value::String(x)
+                    } else {
+                        Value::Null
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    Ok(Table { columns, rows: out })
+}
+
+/// Write `jobs.csv`, `status.csv`, `friction_angles.csv`, `stages.csv`, `extracts.csv`
+/// (all jobs, with a `job` column), `histograms.csv` and `job_summaries.csv` into `dir`.
+/// Returns the files written.
+pub async fn export(pool: &SqlitePool, campaign: Option<&str>, dir: &Path) -> R<Vec<std::path::PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| StoreError::Other(format!("{}: {e}", dir.display())))?;
+    let sc = if campaign.is_some() { " WHERE job IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" };
+    let xcols = EXTRACT_REAL_COLUMNS.join(", ");
+    let tables: Vec<(&str, Table)> = vec![
+        ("status.csv", status(pool, campaign).await?),
+        ("friction_angles.csv", friction_angles(pool, campaign).await?),
+        (
+            "jobs.csv",
+            dump(
+                pool,
+                &format!(
+                    "SELECT j.id AS job, j.test, j.load_path, j.mu, j.kn_r, j.status, j.spec FROM jobs j WHERE 1{} ORDER BY j.seq",
+                    scope(campaign)
+                ),
+                campaign,
+            )
+            .await?,
+        ),
+        ("stages.csv", dump(pool, &format!("SELECT * FROM stages{sc} ORDER BY job, stage"), campaign).await?),
+        (
+            "extracts.csv",
+            dump(pool, &format!("SELECT job, cycle, stage, {xcols}, quasi_static FROM extracts{sc} ORDER BY job, cycle"), campaign)
+                .await?,
+        ),
+        ("histograms.csv", dump(pool, &format!("SELECT * FROM histograms{sc} ORDER BY job, cycle, bin"), campaign).await?),
+        ("job_summaries.csv", dump(pool, &format!("SELECT * FROM job_summaries{sc} ORDER BY job"), campaign).await?),
+    ];
+    let mut written = Vec::new();
+    for (name, t) in tables {
+        let p = dir.join(name);
+        std::fs::write(&p, t.to_csv()).map_err(|e| StoreError::Other(format!("{}: {e}", p.display())))?;
+        written.push(p);
+    }
+    Ok(written)
+}

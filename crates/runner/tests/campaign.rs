@@ -1,0 +1,257 @@
+//! Campaign parsing, expansion and identity.
+
+use std::path::Path;
+
+use disco_runner::{Campaign, CampaignError};
+
+const BASE: &str = r#"
+[campaign]
+name = "t"
+seed = 7
+fidelity = "draft"
+
+[sample]
+distribution = "thesis-1000"
+sigma_n = -2.0e6
+
+[material]
+mu = 0.5
+kn_r = 3.75e10
+
+[extract]
+every = 500
+
+[load_paths.pure-shear]
+stages = [
+  { name = "shear", strain_rate = { e12 = 1e-6 }, servo = { mean = "sigma_n" }, end = { eps_t = 0.1 } },
+]
+
+[load_paths.biaxial]
+stages = [
+  { name = "compress", strain_rate = { e22 = -1e-6 }, servo = { s11 = "sigma_n" }, end = { eps_t = 0.1, max_cycles = 300000 } },
+]
+
+[load_paths.unload-reload]
+[[load_paths.unload-reload.stages]]
+name = "unload"
+servo = { s11 = "sigma_n", s22 = "sigma_n", s12 = 0 }
+end = { servo_reached = true, max_cycles = 20000 }
+[[load_paths.unload-reload.stages]]
+name = "reload"
+strain_rate = { e12 = 1e-6 }
+servo = { mean = "sigma_n" }
+end = { d_eps_t = 0.02 }
+
+[load_paths.cyclic]
+[[load_paths.cyclic.stages]]
+name = "shear"
+strain_rate = { e12 = 1e-6 }
+servo = { mean = "sigma_n" }
+end = { eps_t = 0.05 }
+[[load_paths.cyclic.stages]]
+use = "unload-reload"
+times = 2
+"#;
+
+const MATRIX: &str = r#"
+[[matrix]]
+mu = [0, 0.1, 0.25, 0.5]
+load_path = ["pure-shear", "biaxial"]
+zip = [{ kn_r = [3.75e10, 3.75e11], cycles_scale = [1, 3.16] }]
+
+[[job]]
+test = "1003"
+load_path = "pure-shear"
+mu = 0.5
+[[job]]
+test = 1011
+load_path = "pure-shear"
+mu = 0.50
+remarks = "same parameters as 1003, a distinct run"
+[[job]]
+test = "1013"
+load_path = "cyclic"
+mu = 0.5
+remarks = "including unload/reload cycle"
+"#;
+
+fn parse(src: &str) -> Result<Campaign, CampaignError> {
+    Campaign::parse(src, Path::new("camp.toml"), None)
+}
+
+#[test]
+fn matrix_4x2x2_plus_3_rows_is_19_jobs_with_stable_ids() {
+    let c = parse(&format!("{BASE}{MATRIX}")).unwrap();
+    assert_eq!(c.jobs.len(), 19);
+    let ids: std::collections::BTreeSet<_> = c.jobs.iter().map(|j| j.id.clone()).collect();
+    assert_eq!(ids.len(), 19, "ids are unique");
+    // Product order: axes alphabetically (load_path outermost, then mu), zips innermost.
+    let j0 = &c.jobs[0];
+    assert_eq!((j0.load_path.as_str(), j0.material.mu, j0.material.kn_r), ("pure-shear", 0.0, 3.75e10));
+    let j1 = &c.jobs[1];
+    assert_eq!((j1.load_path.as_str(), j1.material.kn_r, j1.cycles_scale), ("pure-shear", 3.75e11, 3.16));
+    let j2 = &c.jobs[2];
+    assert_eq!((j2.load_path.as_str(), j2.material.mu), ("pure-shear", 0.1));
+    assert_eq!((c.jobs[8].load_path.as_str(), c.jobs[8].material.mu), ("biaxial", 0.0));
+    let mut combos: Vec<(String, String, String)> = c.jobs[..16]
+        .iter()
+        .map(|j| (j.load_path.clone(), format!("{}", j.material.mu), format!("{}/{}", j.material.kn_r, j.cycles_scale)))
+        .collect();
+    combos.sort();
+    combos.dedup();
+    assert_eq!(combos.len(), 16);
+    for j in &c.jobs[..16] {
+        assert!(j.params.contains_key("mu") && j.params.contains_key("kn_r") && j.params.contains_key("cycles_scale"));
+        assert!(j.test.is_none());
+    }
+    let t: Vec<_> = c.jobs[16..].iter().map(|j| j.test.clone().unwrap()).collect();
+    assert_eq!(t, ["1003", "1011", "1013"]);
+    // Defaults applied, servo "sigma_n" resolved.
+    let j = &c.jobs[16];
+    assert_eq!(j.seed, 7);
+    assert_eq!(j.sample.sigma_n, -2.0e6);
+    assert_eq!(j.stages[0].servo.unwrap().mean, Some(-2.0e6));
+    assert_eq!(j.stages[0].extract_every, Some(500));
+    assert!(j.stages[0].stop_if_dynamic);
+    // 1013: shear + 2 × (unload, reload).
+    let names: Vec<_> = c.jobs[18].stages.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["shear", "unload", "reload", "unload", "reload"]);
+    assert_eq!(c.jobs[18].stages[1].servo.unwrap().s12, Some(0.0));
+    // Pinned: ids must never change across builds/platforms (FNV-1a of canonical JSON).
+    // If this fails after an intentional JobSpec change, every stored job changes identity.
+    let pinned: Vec<(&str, &str)> = c.jobs[16..18].iter().map(|j| (j.test.as_deref().unwrap(), j.id.as_str())).collect();
+    assert_eq!(pinned, PINNED);
+    // Reparsing gives the same ids.
+    let c2 = parse(&format!("{BASE}{MATRIX}")).unwrap();
+    assert_eq!(c.jobs.iter().map(|j| &j.id).collect::<Vec<_>>(), c2.jobs.iter().map(|j| &j.id).collect::<Vec<_>>());
+    // check table carries the swept parameters.
+    let t = c.check_table();
+    assert_eq!(&t.columns[..5], ["job", "test", "load_path", "mu", "kn_r"]);
+    assert!(t.columns.contains(&"cycles_scale".to_string()));
+    assert_eq!(t.rows.len(), 19);
+}
+
+const PINNED: &[(&str, &str)] = &[("1003", "1ce40fc3b18d"), ("1011", "bdc565cc0887")];
+
+fn one_job(extra_job: &str) -> Campaign {
+    parse(&format!("{BASE}\n[[job]]\nload_path = \"pure-shear\"\n{extra_job}\n")).unwrap()
+}
+
+#[test]
+fn number_spelling_does_not_change_identity_but_values_do() {
+    let a = one_job("mu = 0.1");
+    let b = one_job("mu = 0.10");
+    let c = one_job("mu = 1e-1");
+    assert_eq!(a.jobs[0].id, b.jobs[0].id);
+    assert_eq!(a.jobs[0].id, c.jobs[0].id);
+    let d = one_job("mu = 0.11");
+    assert_ne!(a.jobs[0].id, d.jobs[0].id);
+    // Integer vs float spelling of the same number.
+    assert_eq!(one_job("mu = 0").jobs[0].id, one_job("mu = 0.0").jobs[0].id);
+    // A default written explicitly is the same job; remarks are not identity.
+    assert_eq!(one_job("mu = 0.5").jobs[0].id, one_job("").jobs[0].id);
+    assert_eq!(one_job("kn_r = 3.75e10").jobs[0].id, one_job("remarks = \"x\"").jobs[0].id);
+    // Campaign name is not identity.
+    let renamed = Campaign::parse(
+        &format!("{}\n[[job]]\nload_path = \"pure-shear\"\n", BASE.replace("name = \"t\"", "name = \"other\"")),
+        Path::new("x.toml"),
+        None,
+    )
+    .unwrap();
+    assert_eq!(renamed.jobs[0].id, one_job("").jobs[0].id);
+    // Fidelity override is a different job.
+    let f = Campaign::parse(&format!("{BASE}\n[[job]]\nload_path = \"pure-shear\"\n"), Path::new("x.toml"), Some(disco_runner::Fidelity::Reference)).unwrap();
+    assert_ne!(f.jobs[0].id, one_job("").jobs[0].id);
+    // Changing the load path's stages changes the job.
+    let e = parse(&format!("{}\n[[job]]\nload_path = \"pure-shear\"\n", BASE.replace("eps_t = 0.1 } },", "eps_t = 0.2 } },"))).unwrap();
+    assert_ne!(e.jobs[0].id, one_job("").jobs[0].id);
+}
+
+/// Error text of a bad file, asserting it has `camp.toml:LINE:COL:`.
+fn err_at(src: &str) -> (usize, usize, String) {
+    let e = parse(src).expect_err("must be rejected");
+    let s = e.to_string();
+    match e {
+        CampaignError::At { line, col, msg, .. } => {
+            assert!(s.starts_with(&format!("camp.toml:{line}:{col}: ")), "{s}");
+            (line, col, msg)
+        }
+        other => panic!("not located: {other}"),
+    }
+}
+
+fn line_of(src: &str, needle: &str) -> usize {
+    src.lines().position(|l| l.contains(needle)).expect("needle") + 1
+}
+
+#[test]
+fn bad_files_name_line_and_column() {
+    // Unknown key in a stage (serde deny_unknown_fields).
+    let src = BASE.replace("end = { d_eps_t = 0.02 }", "end = { d_eps_t = 0.02 }\nspeed = 3");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "speed = 3"), "{m}");
+    assert!(m.contains("speed"), "{m}");
+
+    // Unknown key in a defaults table.
+    let src = BASE.replace("kn_r = 3.75e10", "kn_r = 3.75e10\nfriction = 0.3");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "friction = 0.3"));
+    assert!(m.contains("friction"), "{m}");
+
+    // Wrong type.
+    let src = BASE.replace("mu = 0.5", "mu = \"high\"");
+    let (l, c, m) = err_at(&src);
+    assert_eq!((l, c), (line_of(&src, "mu = \"high\""), 6), "{m}");
+    assert!(m.contains("number"), "{m}");
+
+    // μ < 0 in a job row.
+    let src = format!("{BASE}[[job]]\nload_path = \"pure-shear\"\nmu = -0.1\n");
+    let (l, c, m) = err_at(&src);
+    assert_eq!((l, c), (line_of(&src, "mu = -0.1"), 6));
+    assert!(m.contains("mu") && m.contains("≥ 0"), "{m}");
+
+    // μ < 0 inside a matrix list.
+    let src = format!("{BASE}[[matrix]]\nload_path = [\"pure-shear\"]\nmu = [0.1, -0.2]\n");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "mu = [0.1, -0.2]"), "{m}");
+
+    // Missing end condition (empty end table, and no end at all).
+    let src = BASE.replace("end = { eps_t = 0.05 }", "end = { }");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "end = { }"));
+    assert!(m.contains("no end condition"), "{m}");
+    let src = BASE.replace("end = { eps_t = 0.05 }\n", "");
+    let (_, _, m) = err_at(&src);
+    assert!(m.contains("no end condition"), "{m}");
+
+    // Unknown load path.
+    let src = format!("{BASE}[[job]]\ntest = \"9\"\nload_path = \"pure-sheer\"\n");
+    let (l, c, m) = err_at(&src);
+    assert_eq!((l, c), (line_of(&src, "pure-sheer"), 13));
+    assert!(m.contains("unknown load path `pure-sheer`"), "{m}");
+
+    // Zip groups of unequal length.
+    let src = format!("{BASE}[[matrix]]\nload_path = \"biaxial\"\nzip = [{{ kn_r = [1e10, 2e10], cycles_scale = [1] }}]\n");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "zip = ["));
+    assert!(m.contains("unequal"), "{m}");
+
+    // Unknown matrix parameter, bad servo target, radius ≤ 0, bad fidelity.
+    let src = format!("{BASE}[[matrix]]\nload_path = [\"biaxial\"]\nfrobs = [1]\n");
+    let (_, _, m) = err_at(&src);
+    assert!(m.contains("frobs"), "{m}");
+    let src = BASE.replace("servo = { mean = \"sigma_n\" }, end = { eps_t = 0.1 }", "servo = { mean = \"sigma_x\" }, end = { eps_t = 0.1 }");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "sigma_x"));
+    let src = BASE.replace("distribution = \"thesis-1000\"", "radii = [{ r = 1.0, n = 10 }, { r = -0.5, n = 3 }]");
+    let (l, _, m2) = err_at(&src);
+    assert_eq!(l, line_of(&src, "radii ="), "{m2}");
+    assert!(m2.contains("radius must be > 0"), "{m2} / {m}");
+    let src = BASE.replace("fidelity = \"draft\"", "fidelity = \"best\"");
+    let (l, _, _) = err_at(&src);
+    assert_eq!(l, line_of(&src, "\"best\""));
+
+    // TOML syntax error.
+    let (l, _, _) = err_at("[campaign]\nname = \"x\"\nseed = = 3\n");
+    assert_eq!(l, 3);
+}
