@@ -135,8 +135,9 @@ pub async fn heartbeat(
     Ok(r.rows_affected() == 1)
 }
 
-/// End an attempt. Returns false (and the caller rolls back) if the lease is not ours.
-pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<bool> {
+/// End an attempt. Returns the job's new status, or `None` (and the caller rolls back) if
+/// the lease is not ours.
+pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<Option<String>> {
     const GUARD: &str = " WHERE id = ? AND lease_owner = ? AND status = 'running'";
     let r = match outcome {
         Outcome::Done { summary: s, cycle } => {
@@ -200,7 +201,10 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
             .await?
         }
     };
-    Ok(r.rows_affected() == 1)
+    if r.rows_affected() != 1 {
+        return Ok(None);
+    }
+    sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await
 }
 
 /// Cancel a job that has not finished. Returns its previous status, `None` if there is no such

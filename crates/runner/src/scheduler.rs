@@ -18,7 +18,7 @@ use sqlx::SqlitePool;
 
 use crate::checkpoint::CheckpointDir;
 use crate::executor::{Executor, JobError, JobSink};
-use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::results::{Extract, Histogram, StageEvent};
 use crate::spec::JobSpec;
 use crate::store::{self, Op, Outcome, Reply, Store, StoreError, Writer};
 
@@ -256,19 +256,19 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
         let sh = sh.clone();
         let id = id.clone();
         async move {
-            let ok = matches!(
-                sh.writer.call(Op::Finish { job: id.clone(), owner: sh.owner.clone(), outcome: outcome.clone() }).await?,
-                Reply::Bool(true)
-            );
+            let status = match sh.writer.call(Op::Finish { job: id.clone(), owner: sh.owner.clone(), outcome }).await? {
+                Reply::Text(s) => s,
+                _ => None,
+            };
             let mut r = sh.report.lock().map_err(|_| StoreError::Other("poisoned".into()))?;
-            match (&outcome, ok) {
-                (_, false) => r.lost += 1,
-                (Outcome::Done { .. }, _) => r.done += 1,
-                (Outcome::Interrupted { .. }, _) => r.interrupted += 1,
-                (Outcome::Failed { retry: true, .. }, _) => r.retried += 1,
-                (Outcome::Failed { .. }, _) => r.failed += 1,
+            match status.as_deref() {
+                None => r.lost += 1,
+                Some("done") => r.done += 1,
+                Some("interrupted") => r.interrupted += 1,
+                Some("queued") => r.retried += 1,
+                Some(_) => r.failed += 1,
             }
-            Ok::<bool, StoreError>(ok)
+            Ok::<Option<String>, StoreError>(status)
         }
     };
     let spec: JobSpec = match serde_json::from_str(&c.spec_json) {
@@ -360,6 +360,7 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
         last_ckpt_cycle: resume_cycle.unwrap_or(0),
         sample_locks: sh.sample_locks.clone(),
         rt: tokio::runtime::Handle::current(),
+        sample_spec: serde_json::to_string(&spec.sample).unwrap_or_default(),
     };
     let exec = sh.exec.clone();
     let log_dir = sh.logs.clone();
@@ -395,7 +396,7 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
             // Everything the executor sent must be committed before we call it done.
             match sh.writer.call(Op::Flush { job: Some(id.clone()) }).await? {
                 Reply::Text(Some(e)) => Outcome::Failed { error: format!("storing results failed: {e}"), retry: true },
-                _ => Outcome::Done { summary: summary_or_default(summary), cycle },
+                _ => Outcome::Done { summary, cycle },
             }
         }
         Ok(Ok(Err(JobError::Interrupted))) => Outcome::Interrupted { cycle },
@@ -414,25 +415,21 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
     if let Some(e) = state.write_error.lock().ok().and_then(|g| g.clone()) {
         tracing::warn!(job = %id, "a write failed during the job: {e}");
     }
-    let is_done = matches!(outcome, Outcome::Done { .. });
-    let is_final = matches!(outcome, Outcome::Done { .. } | Outcome::Failed { retry: false, .. });
-    let applied = finish(outcome).await?;
-    if applied && is_done {
+    let status = finish(outcome).await?;
+    let applied = status.is_some();
+    let is_final = matches!(status.as_deref(), Some("done" | "failed"));
+    if status.as_deref() == Some("done") {
         let ck = sh.ckpts.clone();
         let jid = id.clone();
         let _ = tokio::task::spawn_blocking(move || ck.remove_job(&jid)).await;
     }
-    if is_final && applied {
+    if is_final {
         if let Some(pb) = &sh.overall {
             pb.inc(1);
         }
     }
-    tracing::info!(job = %id, applied, "job attempt ended");
+    tracing::info!(job = %id, applied, status = ?status, "job attempt ended");
     Ok(())
-}
-
-fn summary_or_default(s: JobSummary) -> JobSummary {
-    s
 }
 
 /// The [`JobSink`] given to executors.
@@ -449,6 +446,8 @@ struct Sink {
     last_ckpt_cycle: u64,
     sample_locks: Arc<Mutex<HashMap<String, Arc<Mutex<()>>>>>,
     rt: tokio::runtime::Handle,
+    /// The job's sample spec as JSON, stored beside a newly made sample for provenance.
+    sample_spec: String,
 }
 
 impl Sink {
@@ -526,7 +525,7 @@ impl JobSink for Sink {
         }
         let data = make()?;
         self.writer
-            .call_blocking(Op::PutSample { key: key.to_string(), spec: String::new(), data: data.clone() })
+            .call_blocking(Op::PutSample { key: key.to_string(), spec: self.sample_spec.clone(), data: data.clone() })
             .map_err(|e| JobError::Retryable(e.to_string()))?;
         tracing::info!(key, "prepared sample stored");
         Ok(data)

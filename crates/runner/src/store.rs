@@ -92,6 +92,7 @@ pub enum Op {
     Stage { job: String, ev: StageEvent },
     Checkpoint { meta: CheckpointMeta },
     PutSample { key: String, spec: String, data: Vec<u8> },
+    /// Replies `Text(Some(new status))`, or `Text(None)` if the lease was not ours.
     Finish { job: String, owner: String, outcome: Outcome },
     Cancel { job: String },
     RetryFailed { campaign: Option<String> },
@@ -412,8 +413,10 @@ async fn apply(
             Commit(Reply::Unit)
         }
         Op::Finish { job, owner, outcome } => {
-            let applied = queue::finish(conn, job, owner, outcome, now).await?;
-            if applied { Commit(Reply::Bool(true)) } else { ApplyResult::Rollback(Reply::Bool(false)) }
+            match queue::finish(conn, job, owner, outcome, now).await? {
+                Some(st) => Commit(Reply::Text(Some(st))),
+                None => ApplyResult::Rollback(Reply::Text(None)),
+            }
         }
         Op::Cancel { job } => Commit(Reply::Text(queue::cancel(conn, job, now).await?)),
         Op::RetryFailed { campaign } => Commit(Reply::Count(queue::retry_failed(conn, campaign.as_deref(), now).await?)),

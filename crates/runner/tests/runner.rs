@@ -1,0 +1,439 @@
+//! Queue, lease, resume and concurrency mechanics with a deterministic test executor.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use disco_runner::query;
+use disco_runner::results::StageEvent;
+use disco_runner::scheduler::{self, Mode, RunConfig};
+use disco_runner::store::{self, Op, Reply, Store};
+use disco_runner::table::Table;
+use disco_runner::{Campaign, Executor, Extract, Histogram, JobError, JobSink, JobSpec, JobSummary};
+use serde::{Deserialize, Serialize};
+
+/// Evolves a xorshift state one step per cycle; extracts every `extract_every` cycles;
+/// checkpoints when asked. μ = 0.99 blows up (fatal), μ = 0.98 fails transiently.
+struct PrngExec {
+    /// Sleep this long every 10 cycles (so tests can interrupt mid-job).
+    nap: Duration,
+}
+
+#[derive(Serialize, Deserialize)]
+struct St {
+    cycle: u64,
+    x: u64,
+}
+
+fn xorshift(mut x: u64) -> u64 {
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    x
+}
+
+impl Executor for PrngExec {
+    fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
+        let total = job.stages[0].end.cycles.unwrap_or(100);
+        let every = job.stages[0].extract_every.unwrap_or(10);
+        if job.material.mu == 0.99 {
+            return Err(JobError::Fatal("numerical blow-up: unbalanced force ratio 1e12 at cycle 3".into()));
+        }
+        if job.material.mu == 0.98 {
+            return Err(JobError::Retryable("disk hiccup".into()));
+        }
+        let mut st = match resume {
+            Some(b) => postcard::from_bytes::<St>(&b).map_err(|e| JobError::Fatal(e.to_string()))?,
+            None => {
+                sink.stage(StageEvent { index: 0, name: job.stages[0].name.clone(), start_cycle: 0, ..Default::default() });
+                St { cycle: 0, x: job.seed.wrapping_mul(0x9e3779b97f4a7c15) ^ job.material.mu.to_bits() | 1 }
+            }
+        };
+        let save = |st: &St| postcard::to_allocvec(st).unwrap();
+        let key = job.sample_key();
+        let _sample = sink.sample(&key, &mut || Ok(vec![1, 2, 3]))?;
+        while st.cycle < total {
+            if sink.should_stop() {
+                sink.checkpoint(st.cycle, save(&st))?;
+                return Err(JobError::Interrupted);
+            }
+            st.cycle += 1;
+            st.x = xorshift(st.x);
+            if st.cycle % every == 0 {
+                let u = (st.x >> 11) as f64 / (1u64 << 53) as f64;
+                let e = Extract {
+                    cycle: st.cycle,
+                    stage: 0,
+                    eps_t: Some(st.cycle as f64 * 1e-5),
+                    sigma_n: Some(-2.0e6 * (1.0 + 1e-3 * u)),
+                    sigma_t: Some(u),
+                    quasi_static: Some(u < 0.9),
+                    ..Default::default()
+                };
+                let h = (0..4)
+                    .map(|b| Histogram { bin: b, theta: b as f64, count: (st.x >> b) & 0xff, fn_mean: Some(u), ..Default::default() })
+                    .collect();
+                sink.extract(e, h);
+            }
+            sink.progress(st.cycle, total);
+            if sink.wants_checkpoint(st.cycle) {
+                sink.checkpoint(st.cycle, save(&st))?;
+            }
+            if st.cycle % 10 == 0 && !self.nap.is_zero() {
+                std::thread::sleep(self.nap);
+            }
+        }
+        sink.stage(StageEvent { index: 0, name: job.stages[0].name.clone(), start_cycle: 0, end_cycle: Some(total), end_reason: Some("cycles".into()) });
+        Ok(JobSummary { phi_max_deg: Some(20.0 + job.material.mu * 10.0), phi_inf_deg: Some((st.x % 1000) as f64 / 100.0), ..Default::default() })
+    }
+}
+
+fn campaign_src(mus: &str, cycles: u64) -> String {
+    format!(
+        r#"
+[campaign]
+name = "mech"
+seed = 3
+[sample]
+distribution = "thesis-1000"
+[extract]
+every = 10
+[load_paths.p]
+stages = [{{ name = "run", end = {{ cycles = {cycles} }} }}]
+[[matrix]]
+load_path = "p"
+mu = {mus}
+"#
+    )
+}
+
+fn write_campaign(dir: &Path, mus: &str, cycles: u64) -> (PathBuf, Campaign) {
+    let p = dir.join("mech.toml");
+    std::fs::write(&p, campaign_src(mus, cycles)).unwrap();
+    let c = Campaign::load(&p, None).unwrap();
+    (p, c)
+}
+
+fn cfg(workers: usize) -> RunConfig {
+    RunConfig {
+        workers,
+        checkpoint_secs: 3600.0,
+        checkpoint_every: Some(50),
+        lease: Duration::from_secs(30),
+        heartbeat: Duration::from_millis(200),
+        campaign: Some("mech".into()),
+        mode: Mode::UntilDone,
+        progress: false,
+        stop: Arc::new(AtomicBool::new(false)),
+    }
+}
+
+fn col(t: &Table, name: &str) -> Vec<serde_json::Value> {
+    let i = t.columns.iter().position(|c| c == name).unwrap();
+    t.rows.iter().map(|r| r[i].clone()).collect()
+}
+
+async fn count(store: &Store, sql: &'static str) -> i64 {
+    sqlx::query_scalar::<_, i64>(sql).fetch_one(&store.read).await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn runs_all_jobs_once_and_queries_them() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.1, 0.2, 0.3]", 200);
+    let db = d.path().join("r.sqlite");
+    let store = Store::open(&db).await.unwrap();
+    assert_eq!(store.submit(&c).await.unwrap(), 3);
+    let exec = Arc::new(PrngExec { nap: Duration::ZERO });
+    let r = scheduler::run(&store, exec.clone(), cfg(2)).await.unwrap();
+    assert_eq!(r.done, 3);
+    let st = query::status(&store.read, None).await.unwrap();
+    assert_eq!(col(&st, "status"), vec!["done"; 3]);
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM extracts").await, 60);
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM histograms").await, 240);
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM job_summaries").await, 3);
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM samples").await, 1, "jobs of one sample share it");
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM stages WHERE end_cycle = 200").await, 3);
+    // Re-running does not repeat finished jobs; re-submitting does not duplicate.
+    assert_eq!(store.submit(&c).await.unwrap(), 0);
+    let r = scheduler::run(&store, exec, cfg(2)).await.unwrap();
+    assert_eq!(r.done, 0);
+    let fa = query::friction_angles(&store.read, Some("mech")).await.unwrap();
+    assert_eq!(fa.columns[..6], ["job", "test", "load_path", "mu", "phi_mu_deg", "kn_r"]);
+    let phi_mu: Vec<f64> = col(&fa, "phi_mu_deg").iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!((phi_mu[0] - 0.1f64.atan().to_degrees()).abs() < 1e-12);
+    assert_eq!(col(&fa, "phi_max_deg")[2].as_f64(), Some(23.0));
+    // Extracts by id prefix, in cycle order, with INTERFACE keys.
+    let id = c.jobs[0].id.clone();
+    let ex = query::extracts(&store.read, &id[..6]).await.unwrap();
+    assert_eq!(ex.rows.len(), 20);
+    assert_eq!(ex.columns.len(), 34);
+    assert_eq!(ex.columns.last().unwrap(), "quasi_static");
+    let cycles: Vec<i64> = col(&ex, "cycle").iter().map(|v| v.as_i64().unwrap()).collect();
+    assert!(cycles.windows(2).all(|w| w[0] < w[1]));
+    assert_eq!(col(&ex, "sigma_11")[0], serde_json::Value::Null);
+    let json: serde_json::Value = serde_json::from_str(&ex.to_json()).unwrap();
+    assert_eq!(json.as_array().unwrap().len(), 20);
+    assert!(json[0]["quasi_static"].is_boolean());
+    assert_eq!(store::integrity_check(&store.read).await.unwrap(), "ok");
+    // Done jobs leave no checkpoints behind; export writes CSVs.
+    assert!(store.checkpoints().list(&id).is_empty());
+    let files = query::export(&store.read, Some("mech"), &d.path().join("out")).await.unwrap();
+    let ex_csv = std::fs::read_to_string(files.iter().find(|p| p.ends_with("extracts.csv")).unwrap()).unwrap();
+    assert_eq!(ex_csv.lines().count(), 61);
+    store.close().await.unwrap();
+}
+
+async fn extracts_of(db: &Path, job: &str) -> Table {
+    let pool = store::open_read_pool(db).await.unwrap();
+    let t = query::extracts(&pool, job).await.unwrap();
+    pool.close().await;
+    t
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn interrupted_job_resumes_bit_identical_even_with_corrupt_newest_checkpoint() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.5]", 600);
+    let id = c.jobs[0].id.clone();
+
+    // Reference: uninterrupted.
+    let ref_db = d.path().join("ref.sqlite");
+    let s = Store::open(&ref_db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(1)).await.unwrap();
+    s.close().await.unwrap();
+    let reference = extracts_of(&ref_db, &id).await;
+    assert_eq!(reference.rows.len(), 60);
+
+    // Interrupted run.
+    let db = d.path().join("int.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let mut conf = cfg(1);
+    let stop = conf.stop.clone();
+    let exec = Arc::new(PrngExec { nap: Duration::from_millis(5) });
+    let h = {
+        let exec = exec.clone();
+        let conf2 = conf.clone();
+        let s_ref = &s;
+        async move { scheduler::run(s_ref, exec, conf2).await }
+    };
+    let stopper = async {
+        // Wait until a few checkpoints exist, then stop like SIGTERM would.
+        loop {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            if s.checkpoints().list(&id).len() >= 3 {
+                break;
+            }
+        }
+        stop.store(true, Ordering::SeqCst);
+    };
+    let (r, _) = tokio::join!(h, stopper);
+    let r = r.unwrap();
+    assert_eq!(r.interrupted, 1);
+    let st = query::status(&s.read, None).await.unwrap();
+    assert_eq!(col(&st, "status"), vec!["interrupted"]);
+    assert_eq!(col(&st, "attempts")[0].as_i64(), Some(0), "a graceful interrupt is not a failed attempt");
+    let ck = s.checkpoints().list(&id);
+    assert_eq!(ck.len(), 3, "newest 3 kept");
+    let newest = ck[0].0;
+    assert!(newest < 600);
+    // Corrupt the newest: the resume must fall back to the previous and still be identical.
+    let b = std::fs::read(&ck[0].1).unwrap();
+    std::fs::write(&ck[0].1, &b[..b.len() / 2]).unwrap();
+    // Stale extracts beyond the checkpoint used are trimmed; none duplicated.
+    conf.stop = Arc::new(AtomicBool::new(false));
+    let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), conf).await.unwrap();
+    assert_eq!(r.done, 1);
+    assert_eq!(store::integrity_check(&s.read).await.unwrap(), "ok");
+    s.close().await.unwrap();
+    let resumed = extracts_of(&db, &id).await;
+    assert_eq!(resumed, reference, "resumed extracts are bit-identical to an uninterrupted run");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn expired_lease_is_retaken_live_lease_is_not() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.1, 0.2]", 100);
+    let db = d.path().join("l.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    // A "dead" process claimed job 1 with a lease that has already expired; a live one holds
+    // job 2 for a minute.
+    let claim = |owner: &str, lease_ms: i64| Op::Claim { owner: owner.into(), lease_ms, campaign: None };
+    let Reply::Claimed(Some(dead)) = s.writer.call(claim("dead", 1)).await.unwrap() else { panic!() };
+    let Reply::Claimed(Some(live)) = s.writer.call(claim("live", 60_000)).await.unwrap() else { panic!() };
+    assert_ne!(dead.id, live.id);
+    tokio::time::sleep(Duration::from_millis(20)).await;
+    // Only the expired one is claimable.
+    let Reply::Claimed(Some(again)) = s.writer.call(claim("me", 60_000)).await.unwrap() else { panic!("expired lease not retaken") };
+    assert_eq!(again.id, dead.id);
+    assert_eq!(again.attempts, 2);
+    let Reply::Claimed(none) = s.writer.call(claim("me2", 60_000)).await.unwrap() else { panic!() };
+    assert!(none.is_none(), "a live lease is never taken over");
+    // The dead owner can no longer commit anything.
+    let Reply::Bool(hb) = s
+        .writer
+        .call(Op::Heartbeat { job: dead.id.clone(), owner: "dead".into(), cycle: 5, cycles_total: None, lease_ms: 1000 })
+        .await
+        .unwrap()
+    else {
+        panic!()
+    };
+    assert!(!hb);
+    let Reply::Text(fin) = s
+        .writer
+        .call(Op::Finish { job: dead.id.clone(), owner: "dead".into(), outcome: store::Outcome::Done { summary: Default::default(), cycle: 1 } })
+        .await
+        .unwrap()
+    else {
+        panic!()
+    };
+    assert!(fin.is_none());
+    assert_eq!(count(&s, "SELECT COUNT(*) FROM job_summaries").await, 0, "rolled back");
+    s.close().await.unwrap();
+
+    // Time passes: every lease above expires (no one heartbeats them). A pool takes both over
+    // and finishes them.
+    let rw = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    sqlx::query("UPDATE jobs SET lease_expires = 1").execute(&rw).await.unwrap();
+    rw.close().await;
+    let s = Store::open(&db).await.unwrap();
+    let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(2)).await.unwrap();
+    assert_eq!(r.done, 2);
+    let st = query::status(&s.read, None).await.unwrap();
+    assert_eq!(col(&st, "status"), vec!["done"; 2]);
+    s.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_submits_do_not_duplicate() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]", 100);
+    let db = d.path().join("s.sqlite");
+    // Two stores = two independent write connections, as two `disco submit` processes.
+    let a = Store::open(&db).await.unwrap();
+    let b = Store::open(&db).await.unwrap();
+    let (ra, rb) = tokio::join!(a.submit(&c), b.submit(&c));
+    assert_eq!(ra.unwrap() + rb.unwrap(), 8);
+    assert_eq!(count(&a, "SELECT COUNT(*) FROM jobs").await, 8);
+    assert_eq!(count(&a, "SELECT COUNT(DISTINCT seq) FROM jobs").await, 8);
+    a.close().await.unwrap();
+    b.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn readers_never_see_database_is_locked() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.1, 0.2]", 3000);
+    let db = d.path().join("w.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let mut conf = cfg(2);
+    conf.checkpoint_every = Some(100);
+    let done = Arc::new(AtomicBool::new(false));
+    let readers = (0..3).map(|_| {
+        let db = db.clone();
+        let done = done.clone();
+        tokio::spawn(async move {
+            let pool = store::open_read_pool(&db).await.unwrap();
+            let mut n = 0;
+            while !done.load(Ordering::SeqCst) {
+                query::status(&pool, None).await.expect("status while writing");
+                query::friction_angles(&pool, None).await.expect("query while writing");
+                let _: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM extracts").fetch_one(&pool).await.unwrap();
+                n += 1;
+            }
+            pool.close().await;
+            n
+        })
+    });
+    let readers: Vec<_> = readers.collect();
+    let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), conf).await.unwrap();
+    done.store(true, Ordering::SeqCst);
+    for h in readers {
+        assert!(h.await.unwrap() > 0);
+    }
+    assert_eq!(r.done, 2);
+    assert_eq!(count(&s, "SELECT COUNT(*) FROM extracts").await, 600);
+    assert_eq!(store::integrity_check(&s.read).await.unwrap(), "ok");
+    s.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn failures_retries_cancel() {
+    let d = tempfile::tempdir().unwrap();
+    // 0.99 blows up (fatal), 0.98 fails transiently, 0.1 works, 0.2 is cancelled before running.
+    let (_, c) = write_campaign(d.path(), "[0.1, 0.2, 0.98, 0.99]", 100);
+    let db = d.path().join("f.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let j02 = c.jobs.iter().find(|j| j.material.mu == 0.2).unwrap().id.clone();
+    let id = query::resolve_job(&s.read, &j02[..5]).await.unwrap();
+    let Reply::Text(prev) = s.writer.call(Op::Cancel { job: id }).await.unwrap() else { panic!() };
+    assert_eq!(prev.as_deref(), Some("queued"));
+    let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(2)).await.unwrap();
+    assert_eq!((r.done, r.failed, r.retried), (1, 2, 2));
+    let st = query::status(&s.read, None).await.unwrap();
+    let rows: Vec<(String, i64, serde_json::Value)> = st
+        .rows
+        .iter()
+        .map(|r| (r[1].as_str().unwrap().to_string(), r[4].as_i64().unwrap(), r[5].clone()))
+        .collect();
+    assert_eq!(rows[0].0, "done");
+    assert_eq!(rows[0].2, serde_json::Value::Null);
+    assert_eq!(rows[1].0, "cancelled");
+    assert_eq!((rows[2].0.as_str(), rows[2].1), ("failed", 3), "transient failure retried to the bound");
+    assert_eq!(rows[2].2, "disk hiccup");
+    assert_eq!((rows[3].0.as_str(), rows[3].1), ("failed", 1), "fatal failure not retried");
+    assert!(rows[3].2.as_str().unwrap().contains("blow-up"));
+    // --retry-failed re-queues only the failed ones.
+    let Reply::Count(n) = s.writer.call(Op::RetryFailed { campaign: Some("mech".into()) }).await.unwrap() else { panic!() };
+    assert_eq!(n, 2);
+    let st = query::status(&s.read, None).await.unwrap();
+    assert_eq!(col(&st, "status"), vec!["done", "cancelled", "queued", "queued"]);
+    s.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_stops_on_signal_flag_and_next_daemon_finishes() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.1]", 400);
+    let db = d.path().join("d.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let mut conf = cfg(1);
+    conf.campaign = None;
+    conf.mode = Mode::Daemon { poll: Duration::from_millis(50) };
+    let stop = conf.stop.clone();
+    let id = c.jobs[0].id.clone();
+    let stopper = async {
+        loop {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            if !s.checkpoints().list(&id).is_empty() {
+                break;
+            }
+        }
+        stop.store(true, Ordering::SeqCst);
+    };
+    let (r, _) = tokio::join!(scheduler::run(&s, Arc::new(PrngExec { nap: Duration::from_millis(5) }), conf.clone()), stopper);
+    assert_eq!(r.unwrap().interrupted, 1);
+    conf.stop = Arc::new(AtomicBool::new(false));
+    let stop2 = conf.stop.clone();
+    let stopper2 = async {
+        loop {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let st = query::status(&s.read, None).await.unwrap();
+            if col(&st, "status")[0] == "done" {
+                break;
+            }
+        }
+        stop2.store(true, Ordering::SeqCst);
+    };
+    let (r, _) = tokio::join!(scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), conf), stopper2);
+    assert_eq!(r.unwrap().done, 1);
+    assert_eq!(count(&s, "SELECT COUNT(*) FROM extracts").await, 40);
+    s.close().await.unwrap();
+}
