@@ -77,11 +77,40 @@ pub struct RunReport {
     pub lost: usize,
 }
 
-/// Identity of this process as a lease owner.
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default().trim().to_string()
+}
+
+/// Identity of this process as a lease owner: `host:pid:nonce`.
 pub fn owner_id() -> String {
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let host = hostname();
     let nonce = store::now_ms() as u64 ^ ((std::process::id() as u64) << 32);
     format!("{}:{}:{:x}", host.trim(), std::process::id(), crate::identity::fnv1a64(&nonce.to_le_bytes()) & 0xffff_ffff)
+}
+
+/// Leases held by processes of this host that no longer exist (killed -9, crashed) are
+/// expired at once instead of waiting out the lease: a re-run after a crash resumes
+/// immediately. A reused pid only means we wait for the lease as usual.
+async fn reap_dead_owners(sh: &Shared) -> Result<(), StoreError> {
+    let owners: Vec<String> =
+        sqlx::query_scalar("SELECT DISTINCT lease_owner FROM jobs WHERE status = 'running' AND lease_owner IS NOT NULL")
+            .fetch_all(&sh.read)
+            .await?;
+    let host = hostname();
+    let dead: Vec<String> = owners
+        .into_iter()
+        .filter(|o| {
+            let mut it = o.split(':');
+            let (h, pid) = (it.next().unwrap_or(""), it.next().and_then(|p| p.parse::<u32>().ok()));
+            h == host && !host.is_empty() && *o != sh.owner
+                && pid.is_some_and(|p| p != std::process::id() && !std::path::Path::new(&format!("/proc/{p}")).exists())
+        })
+        .collect();
+    if !dead.is_empty() {
+        tracing::warn!(?dead, "taking over jobs of dead processes");
+        sh.writer.call(Op::ExpireLeases { owners: dead }).await?;
+    }
+    Ok(())
 }
 
 /// Stop `stop` on the first SIGINT/SIGTERM; exit(130) on the second.
@@ -160,6 +189,7 @@ pub async fn run(store: &Store, exec: Arc<dyn Executor>, cfg: RunConfig) -> Resu
         overall,
         cfg,
     });
+    reap_dead_owners(&sh).await?;
     let mut tasks = Vec::new();
     for w in 0..sh.cfg.workers.max(1) {
         let sh = sh.clone();
@@ -216,6 +246,7 @@ async fn worker(sh: Arc<Shared>, _w: usize) -> Result<(), StoreError> {
             _ => None,
         };
         let Some(c) = claimed else {
+            reap_dead_owners(&sh).await?;
             let poll = match &sh.cfg.mode {
                 Mode::UntilDone => {
                     if count_scope(&sh.read, sh.cfg.campaign.as_deref(), true).await? == 0 {
@@ -312,7 +343,8 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
         let bar = bar.clone();
         let done_flag = done_flag.clone();
         tokio::spawn(async move {
-            let mut last_hb = Instant::now();
+            // First heartbeat after 1 s so `status` shows progress early, then every `heartbeat`.
+            let mut last_hb = Instant::now() - sh.cfg.heartbeat + sh.cfg.heartbeat.min(Duration::from_secs(1));
             while !done_flag.load(Ordering::SeqCst) {
                 tokio::time::sleep(Duration::from_millis(100)).await;
                 if sh.cfg.stop.load(Ordering::SeqCst) {

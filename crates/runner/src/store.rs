@@ -95,6 +95,8 @@ pub enum Op {
     /// Replies `Text(Some(new status))`, or `Text(None)` if the lease was not ours.
     Finish { job: String, owner: String, outcome: Outcome },
     Cancel { job: String },
+    /// Expire the leases held by these owners (processes known to be dead).
+    ExpireLeases { owners: Vec<String> },
     RetryFailed { campaign: Option<String> },
     /// Barrier: replies once everything sent before it is committed; error if an earlier
     /// unacknowledged write of `job` failed.
@@ -191,8 +193,24 @@ impl Store {
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Normal);
+        // Creating the file, switching it to WAL and migrating are not safe to race (two
+        // `disco submit` at once on a new file fail with "database is locked": the migrator's
+        // transactions upgrade read locks, which busy_timeout cannot wait out). An exclusive
+        // advisory lock on `<DB>.d/open.lock` serialises that phase across processes.
+        let ddir = data_dir(path);
+        std::fs::create_dir_all(&ddir).map_err(|e| StoreError::Open(path.to_path_buf(), e.to_string()))?;
+        let lock_path = ddir.join("open.lock");
+        let lock = tokio::task::spawn_blocking(move || -> std::io::Result<std::fs::File> {
+            let f = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path)?;
+            f.lock()?;
+            Ok(f)
+        })
+        .await
+        .map_err(|e| StoreError::Other(e.to_string()))?
+        .map_err(|e| StoreError::Open(path.to_path_buf(), format!("locking {}: {e}", ddir.display())))?;
         let mut conn = SqliteConnection::connect_with(&opts).await?;
         sqlx::migrate!("../../migrations").run(&mut conn).await?;
+        drop(lock);
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(base_options(path).read_only(true))
@@ -419,6 +437,17 @@ async fn apply(
             }
         }
         Op::Cancel { job } => Commit(Reply::Text(queue::cancel(conn, job, now).await?)),
+        Op::ExpireLeases { owners } => {
+            let mut n = 0;
+            for o in owners {
+                n += sqlx::query("UPDATE jobs SET lease_expires = 0 WHERE status = 'running' AND lease_owner = ?")
+                    .bind(o)
+                    .execute(&mut *conn)
+                    .await?
+                    .rows_affected();
+            }
+            Commit(Reply::Count(n))
+        }
         Op::RetryFailed { campaign } => Commit(Reply::Count(queue::retry_failed(conn, campaign.as_deref(), now).await?)),
         Op::Flush { job } => {
             let err = job.as_ref().and_then(|j| failures.lock().ok().and_then(|f| f.get(j).cloned()));

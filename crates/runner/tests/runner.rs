@@ -314,8 +314,8 @@ async fn concurrent_submits_do_not_duplicate() {
     let (_, c) = write_campaign(d.path(), "[0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]", 100);
     let db = d.path().join("s.sqlite");
     // Two stores = two independent write connections, as two `disco submit` processes.
-    let a = Store::open(&db).await.unwrap();
-    let b = Store::open(&db).await.unwrap();
+    let (a, b) = tokio::join!(Store::open(&db), Store::open(&db));
+    let (a, b) = (a.unwrap(), b.unwrap());
     let (ra, rb) = tokio::join!(a.submit(&c), b.submit(&c));
     assert_eq!(ra.unwrap() + rb.unwrap(), 8);
     assert_eq!(count(&a, "SELECT COUNT(*) FROM jobs").await, 8);

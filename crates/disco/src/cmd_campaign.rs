@@ -1,0 +1,242 @@
+//! Campaign commands (`check`, `run`, `submit`, `daemon`, `status`, `cancel`, `query`,
+//! `export`) as plain functions over `disco_runner`, for `main.rs` to call after parsing
+//! arguments. Each builds its own tokio runtime; results go to stdout (one JSON array for
+//! `--format json`, nothing else), messages to stderr.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use disco_runner::scheduler::{self, Mode, RunConfig};
+use disco_runner::store::{self, Op, Reply, Store};
+use disco_runner::table::{OutFormat, Table};
+use disco_runner::{Campaign, Executor, Fidelity, query};
+
+/// Output format of tables (`--format`).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Json,
+    Csv,
+    Table,
+}
+
+impl From<Format> for OutFormat {
+    fn from(f: Format) -> OutFormat {
+        match f {
+            Format::Json => OutFormat::Json,
+            Format::Csv => OutFormat::Csv,
+            Format::Table => OutFormat::Table,
+        }
+    }
+}
+
+/// `--fidelity` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FidelityArg {
+    Draft,
+    Standard,
+    Reference,
+}
+
+impl From<FidelityArg> for Fidelity {
+    fn from(f: FidelityArg) -> Fidelity {
+        match f {
+            FidelityArg::Draft => Fidelity::Draft,
+            FidelityArg::Standard => Fidelity::Standard,
+            FidelityArg::Reference => Fidelity::Reference,
+        }
+    }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+fn print(t: &Table, f: Format) {
+    print!("{}", t.render(f.into()));
+}
+
+/// `disco check CAMPAIGN.toml`: validate and list the jobs. Touches no database.
+pub fn check(path: &Path, format: Format) -> anyhow::Result<()> {
+    let c = Campaign::load(path, None)?;
+    print(&c.check_table(), format);
+    if format == Format::Table {
+        eprintln!("campaign `{}`: {} jobs", c.name, c.jobs.len());
+    }
+    Ok(())
+}
+
+fn pool_config(workers: Option<usize>, checkpoint_secs: Option<f64>) -> RunConfig {
+    let mut cfg = RunConfig::default();
+    if let Some(w) = workers {
+        cfg.workers = w.max(1);
+    }
+    if let Some(s) = checkpoint_secs {
+        cfg.checkpoint_secs = s.max(0.0);
+    }
+    cfg
+}
+
+/// `disco run CAMPAIGN.toml --db DB`: submit (idempotent) and run every job of the campaign
+/// to completion in the foreground. Finished jobs are not repeated; interrupted ones resume
+/// from their newest valid checkpoint. SIGINT/SIGTERM: running jobs checkpoint, exit 0.
+/// Errors (non-zero exit) if jobs of the campaign ended `failed`.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    path: &Path,
+    db: &Path,
+    workers: Option<usize>,
+    fidelity_override: Option<FidelityArg>,
+    checkpoint_secs: Option<f64>,
+    retry_failed: bool,
+    executor: Arc<dyn Executor>,
+) -> anyhow::Result<()> {
+    // Parse first: nothing is written for an invalid file.
+    let c = Campaign::load(path, fidelity_override.map(Into::into))?;
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let store = Store::open(db).await?;
+        let new = store.submit(&c).await?;
+        if retry_failed {
+            if let Reply::Count(n) = store.writer.call(Op::RetryFailed { campaign: Some(c.name.clone()) }).await? {
+                eprintln!("re-queued {n} failed jobs");
+            }
+        }
+        eprintln!("campaign `{}`: {} jobs ({new} new) in {}", c.name, c.jobs.len(), db.display());
+        let mut cfg = pool_config(workers, checkpoint_secs);
+        cfg.campaign = Some(c.name.clone());
+        cfg.mode = Mode::UntilDone;
+        scheduler::spawn_signal_handler(cfg.stop.clone());
+        let stop = cfg.stop.clone();
+        let t0 = Instant::now();
+        let report = scheduler::run(&store, executor, cfg).await?;
+        let st = query::status(&store.read, Some(&c.name)).await?;
+        store.close().await?;
+        let si = st.columns.iter().position(|c| c == "status").unwrap_or(1);
+        let n = |s: &str| st.rows.iter().filter(|r| r[si] == s).count();
+        eprintln!(
+            "{} done, {} failed, {} interrupted, {} cancelled of {} jobs; this run: {} finished in {:.1} s",
+            n("done"),
+            n("failed"),
+            n("interrupted"),
+            n("cancelled"),
+            st.rows.len(),
+            report.done,
+            t0.elapsed().as_secs_f64()
+        );
+        if stop.load(Ordering::SeqCst) {
+            eprintln!("stopped on signal: run the same command again to continue");
+            return Ok(());
+        }
+        if n("failed") > 0 {
+            bail!(
+                "{} jobs failed (see `disco status --db {}`; `--retry-failed` re-runs them)",
+                n("failed"),
+                db.display()
+            );
+        }
+        Ok(())
+    })
+}
+
+/// `disco submit CAMPAIGN.toml --db DB`: queue the campaign's jobs (no duplicates).
+pub fn submit(path: &Path, db: &Path) -> anyhow::Result<()> {
+    let c = Campaign::load(path, None)?;
+    runtime()?.block_on(async move {
+        let store = Store::open(db).await?;
+        let new = store.submit(&c).await?;
+        store.close().await?;
+        eprintln!("campaign `{}`: {} jobs, {new} newly queued", c.name, c.jobs.len());
+        Ok(())
+    })
+}
+
+/// `disco daemon --db DB`: run queued (and interrupted, and orphaned) jobs until
+/// SIGINT/SIGTERM, then checkpoint running jobs, mark them interrupted and exit 0.
+pub fn daemon(
+    db: &Path,
+    workers: Option<usize>,
+    checkpoint_secs: Option<f64>,
+    executor: Arc<dyn Executor>,
+) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let store = Store::open(db).await?;
+        let mut cfg = pool_config(workers, checkpoint_secs);
+        cfg.mode = Mode::Daemon { poll: std::time::Duration::from_secs(2) };
+        scheduler::spawn_signal_handler(cfg.stop.clone());
+        eprintln!("daemon on {} with {} workers (SIGTERM/SIGINT to stop)", db.display(), cfg.workers);
+        let r = scheduler::run(&store, executor, cfg).await?;
+        store.close().await?;
+        eprintln!("daemon stopped: {} done, {} failed, {} interrupted", r.done, r.failed, r.interrupted);
+        Ok(())
+    })
+}
+
+/// `disco status --db DB`: one row per job.
+pub fn status(db: &Path, format: Format) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let t = query::status(&pool, None).await?;
+        pool.close().await;
+        print(&t, format);
+        Ok(())
+    })
+}
+
+/// `disco cancel --db DB JOB` (id, unique id prefix or test name).
+pub fn cancel(db: &Path, job: &str) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let store = Store::open(db).await?;
+        let id = query::resolve_job(&store.read, job).await?;
+        let r = store.writer.call(Op::Cancel { job: id.clone() }).await?;
+        store.close().await?;
+        match r {
+            Reply::Text(Some(prev)) => {
+                eprintln!("job {id}: {prev} → cancelled");
+                Ok(())
+            }
+            _ => bail!("job {id} has already finished (done or cancelled)"),
+        }
+    })
+}
+
+/// `disco query --db DB friction-angles`.
+pub fn query_friction_angles(db: &Path, format: Format) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let t = query::friction_angles(&pool, None).await?;
+        pool.close().await;
+        print(&t, format);
+        Ok(())
+    })
+}
+
+/// `disco query --db DB extracts --job JOB`.
+pub fn query_extracts(db: &Path, job: &str, format: Format) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let t = query::extracts(&pool, job).await?;
+        pool.close().await;
+        print(&t, format);
+        Ok(())
+    })
+}
+
+/// `disco export --db DB DIR`: every table as CSV files in DIR.
+pub fn export(db: &Path, dir: &Path) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let files = query::export(&pool, None, dir).await?;
+        pool.close().await;
+        for f in files {
+            eprintln!("wrote {}", f.display());
+        }
+        Ok(())
+    })
+}
