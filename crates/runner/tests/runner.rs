@@ -263,10 +263,12 @@ async fn expired_lease_is_retaken_live_lease_is_not() {
     // A "dead" process claimed job 1 with a lease that has already expired; a live one holds
     // job 2 for a minute.
     let claim = |owner: &str, lease_ms: i64| Op::Claim { owner: owner.into(), lease_ms, campaign: None };
-    let Reply::Claimed(Some(dead)) = s.writer.call(claim("dead", 1)).await.unwrap() else { panic!() };
+    let Reply::Claimed(Some(dead)) = s.writer.call(claim("dead", 300)).await.unwrap() else { panic!() };
     let Reply::Claimed(Some(live)) = s.writer.call(claim("live", 60_000)).await.unwrap() else { panic!() };
     assert_ne!(dead.id, live.id);
-    tokio::time::sleep(Duration::from_millis(20)).await;
+    let Reply::Claimed(none) = s.writer.call(claim("early", 60_000)).await.unwrap() else { panic!() };
+    assert!(none.is_none(), "nothing claimable while both leases are live");
+    tokio::time::sleep(Duration::from_millis(400)).await;
     // Only the expired one is claimable.
     let Reply::Claimed(Some(again)) = s.writer.call(claim("me", 60_000)).await.unwrap() else { panic!("expired lease not retaken") };
     assert_eq!(again.id, dead.id);
