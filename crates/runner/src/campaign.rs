@@ -6,7 +6,10 @@
 //! rows) share one flat namespace ([`PARAMS`]) and are kept as `Spanned<toml::Value>` so every
 //! semantic error (μ < 0, unknown load path, unequal zip lengths…) points at the value that
 //! caused it. Every error renders as `file:line:col: message`. Nothing here touches a database,
-//! so an invalid file can never write anything.
+//! so an invalid file can never write anything. The syntax is documented in the crate README.
+
+// `!(x > 0.0)` is deliberate throughout: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::type_complexity, clippy::collapsible_if)]
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;

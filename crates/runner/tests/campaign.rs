@@ -255,3 +255,24 @@ fn bad_files_name_line_and_column() {
     let (l, _, _) = err_at("[campaign]\nname = \"x\"\nseed = = 3\n");
     assert_eq!(l, 3);
 }
+
+#[test]
+fn table_5_1_example_expands_to_16_tests() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/table-5-1.toml");
+    let c = Campaign::load(&p, None).unwrap();
+    let tests: Vec<_> = c.jobs.iter().map(|j| j.test.clone().unwrap()).collect();
+    assert_eq!(
+        tests,
+        ["1003", "1005", "1006", "1007", "1008", "1009", "1011", "1013", "1015", "1017", "1018", "1022", "1024", "1025", "1031", "501"]
+    );
+    let j = |t: &str| c.jobs.iter().find(|j| j.test.as_deref() == Some(t)).unwrap();
+    assert_eq!(j("1015").sample.k0, 1.5);
+    assert_eq!(j("1022").material.kn_r, 3.75e11);
+    assert_eq!(j("1006").material.mu, 0.0);
+    assert_eq!(j("501").sample.source, "gap-graded-500");
+    assert_eq!(j("1013").stages.len(), 3);
+    assert_eq!(j("1003").sample_key(), j("1011").sample_key());
+    assert_ne!(j("1003").id, j("1011").id);
+    let s = j("1015").stages[0].servo.unwrap();
+    assert_eq!((s.s11, s.s22), (Some(-2.0e6), Some(-2.0e6)));
+}
