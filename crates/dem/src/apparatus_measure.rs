@@ -1,0 +1,455 @@
+//! Measurements of a flexible-boundary sample (METHOD §4).
+//!
+//! Conventions: stresses and strains are tension positive (a compressive confining stress is
+//! negative, compaction gives negative volumetric strain). Forces are per unit thickness,
+//! V is an area. A contact is *loaded* when its normal force is compressive (Fn > 0); only
+//! loaded contacts count for coordination, contact density, contact length and the contact
+//! vectors handed to fabric analysis. Every loaded contact gives two contact vectors (θ and θ+π).
+//!
+//! Index order: the applied strain rate of (4.20) is v_i = ε̇_ij x_j, while the strain of (4.17)
+//! integrates Δu_j e_i over the boundary, i.e. ε_ij = ∂u_j/∂x_i. The two agree on the symmetric
+//! part; for the rotation εw = ε21 − ε12 of (4.18) a counter-clockwise rigid rotation by ω gives
+//! εw = −2ω.
+
+use serde::{Deserialize, Serialize};
+
+use crate::boundary::Boundary;
+use crate::world::World;
+
+/// 2×2 tensor, row-major: `t[i][j]`.
+pub type Tensor = [[f64; 2]; 2];
+
+/// A sub-assembly circle (centre, radius) inside the sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Circle {
+    pub centre: [f64; 2],
+    pub radius: f64,
+}
+
+/// One contact vector, as `disco-fabric` takes it: unit normal from the disc's centre toward
+/// the contact, Fn (compression positive), the shear force on that disc along t = (−ny, nx),
+/// and the contact vector's length (the disc's radius).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContactVec {
+    pub nx: f64,
+    pub ny: f64,
+    pub fn_: f64,
+    pub ft: f64,
+    pub l: f64,
+    /// The disc this vector belongs to and the other disc of the contact.
+    pub disc: usize,
+    pub other: usize,
+}
+
+/// Stress invariants (3.40–3.42): σn = (σ11+σ22)/2, σt = √(((σ11−σ22)/2)² + σ12²) with the
+/// symmetric part's σ12 = (σ12+σ21)/2, and the major principal direction θσ in [0, π) from
+/// cos 2θσ = (σ11−σ22)/(2σt), sin 2θσ = σ12/σt. (Tension positive: the major principal stress
+/// σn + σt is the least compressive; for a compressed sample under pure shear with ε̇12 > 0 the
+/// *most compressive* direction is at 3π/4 and θσ = π/4.)
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StressInvariants {
+    pub sigma_n: f64,
+    pub sigma_t: f64,
+    pub theta_sigma: f64,
+}
+
+pub fn stress_invariants(s: &Tensor) -> StressInvariants {
+    let s12 = 0.5 * (s[0][1] + s[1][0]);
+    let h = 0.5 * (s[0][0] - s[1][1]);
+    let sigma_t = h.hypot(s12);
+    let mut theta = 0.5 * s12.atan2(h);
+    if theta < 0.0 {
+        theta += std::f64::consts::PI;
+    }
+    StressInvariants { sigma_n: 0.5 * (s[0][0] + s[1][1]), sigma_t, theta_sigma: theta }
+}
+
+/// Strain invariants (4.18): εn = ε11+ε22 (volumetric), εt = √((ε11−ε22)² + (ε12+ε21)²)
+/// (deviatoric), εw = ε21 − ε12 (rotation).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StrainInvariants {
+    pub eps_n: f64,
+    pub eps_t: f64,
+    pub eps_w: f64,
+}
+
+pub fn strain_invariants(e: &Tensor) -> StrainInvariants {
+    StrainInvariants {
+        eps_n: e[0][0] + e[1][1],
+        eps_t: (e[0][0] - e[1][1]).hypot(e[0][1] + e[1][0]),
+        eps_w: e[1][0] - e[0][1],
+    }
+}
+
+/// Average stress (4.16): σ_ij = (1/V) Σ f_i l_j, over the contacts of every non-boundary disc
+/// k, with f the force on k and l = r_k n from k's centre to the contact. Contacts between two
+/// boundary discs are left out, and a boundary disc's side of its contacts is not counted.
+pub fn contact_stress(w: &World, b: &Boundary) -> Tensor {
+    let mut s = [[0.0; 2]; 2];
+    let kin = &w.discs.kin;
+    for c in w.contacts() {
+        let (bi, bj) = (b.is_boundary[c.i], b.is_boundary[c.j]);
+        if bi && bj {
+            continue;
+        }
+        // Force on i is f; i's vector is r_i n. Force on j is −f, j's vector −r_j n: the
+        // product is again f ⊗ (r_j n).
+        let mut arm = 0.0;
+        if !bi {
+            arm += kin[c.i].r;
+        }
+        if !bj {
+            arm += kin[c.j].r;
+        }
+        let f = [c.force.fx, c.force.fy];
+        for (p, row) in s.iter_mut().enumerate() {
+            for (q, x) in row.iter_mut().enumerate() {
+                *x += f[p] * arm * c.n[q];
+            }
+        }
+    }
+    let v = b.area;
+    s.map(|row| row.map(|x| x / v))
+}
+
+/// Stress from the forces the apparatus applies to the boundary discs (2.5):
+/// σ_ij = (1/V) Σ_b F_i^b (x_j^b − x_c,j), where F^b = −(resultant contact force on b) is the
+/// force that holds boundary disc b in its prescribed motion (exact in equilibrium; the centre
+/// x_c does not matter when the boundary forces balance).
+pub fn boundary_force_stress(w: &World, b: &Boundary) -> Tensor {
+    let mut s = [[0.0; 2]; 2];
+    for &k in &b.vertices {
+        let f = w.discs.force[k];
+        let x = [w.discs.kin[k].x - b.centroid[0], w.discs.kin[k].y - b.centroid[1]];
+        for p in 0..2 {
+            for q in 0..2 {
+                s[p][q] -= f[p] * x[q];
+            }
+        }
+    }
+    s.map(|row| row.map(|x| x / b.area))
+}
+
+/// Average strain (4.17), accumulated increment by increment from boundary displacements:
+/// for each increment, ε_ij += (1/V) Σ_sides ½(Δx_j^β + Δx_j^(β+1)) e_i^β S^β over the polygon
+/// as it was at the increment's start (the vertex set is frozen for the increment, so a change
+/// of boundary discs starts a new increment and never makes the strain jump).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct StrainGauge {
+    /// Accumulated strain ε_ij = ∂u_j/∂x_i.
+    pub eps: Tensor,
+    /// The increment's vertex discs and their positions at its start.
+    vertices: Vec<usize>,
+    start: Vec<[f64; 2]>,
+}
+
+impl StrainGauge {
+    /// Start measuring from the current boundary (strain zero).
+    pub fn new(w: &World, b: &Boundary) -> Self {
+        let mut g = StrainGauge::default();
+        g.begin(w, b);
+        g
+    }
+
+    fn begin(&mut self, w: &World, b: &Boundary) {
+        self.vertices.clone_from(&b.vertices);
+        self.start = b.vertices.iter().map(|&k| [w.discs.kin[k].x, w.discs.kin[k].y]).collect();
+    }
+
+    /// Close the current increment at the current positions and start the next one from the
+    /// (possibly changed) boundary `b`.
+    pub fn accumulate(&mut self, w: &World, b: &Boundary) {
+        let n = self.vertices.len();
+        if n >= 3 {
+            let p = &self.start;
+            let (v, _) = crate::boundary::polygon_area_centroid(p);
+            if v > 0.0 {
+                let du: Vec<[f64; 2]> = self
+                    .vertices
+                    .iter()
+                    .zip(p)
+                    .map(|(&k, s)| [w.discs.kin[k].x - s[0], w.discs.kin[k].y - s[1]])
+                    .collect();
+                let mut inc = [[0.0; 2]; 2];
+                for s in 0..n {
+                    let t = (s + 1) % n;
+                    let (dx, dy) = (p[t][0] - p[s][0], p[t][1] - p[s][1]);
+                    // e S = (dy, −dx) for a counter-clockwise polygon.
+                    let es = [dy, -dx];
+                    for i in 0..2 {
+                        for j in 0..2 {
+                            inc[i][j] += 0.5 * (du[s][j] + du[t][j]) * es[i];
+                        }
+                    }
+                }
+                for i in 0..2 {
+                    for j in 0..2 {
+                        self.eps[i][j] += inc[i][j] / v;
+                    }
+                }
+            }
+        }
+        self.begin(w, b);
+    }
+}
+
+/// Counts and densities of an assembly or sub-assembly.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Packing {
+    /// Discs N.
+    pub discs: usize,
+    /// Loaded physical contacts counted (M_V / 2).
+    pub contacts: usize,
+    /// Coordination number γ = M_V / N.
+    pub gamma: f64,
+    /// Contact density m_v = M_V / V.
+    pub m_v: f64,
+    /// Void ratio e = (V − solid area) / solid area.
+    pub void_ratio: f64,
+    /// Mean contact-vector length l̄0.
+    pub l0: f64,
+    /// Area V.
+    pub volume: f64,
+}
+
+impl Packing {
+    /// m_v predicted from γ, l̄0 and e by (5.1): γ / (π l̄0² (1 + e)).
+    pub fn m_v_from_5_1(&self) -> f64 {
+        self.gamma / (std::f64::consts::PI * self.l0 * self.l0 * (1.0 + self.void_ratio))
+    }
+}
+
+fn packing_of(vectors: &[ContactVec], discs: usize, solid: f64, volume: f64) -> Packing {
+    let mv = vectors.len();
+    let l0 = if mv > 0 { vectors.iter().map(|c| c.l).sum::<f64>() / mv as f64 } else { 0.0 };
+    Packing {
+        discs,
+        contacts: mv / 2,
+        gamma: if discs > 0 { mv as f64 / discs as f64 } else { 0.0 },
+        m_v: mv as f64 / volume,
+        void_ratio: (volume - solid) / solid,
+        l0,
+        volume,
+    }
+}
+
+/// The contact vectors of the loaded contacts the sample counts: every loaded contact except
+/// those between two boundary discs, both of its sides (2 vectors per contact).
+pub fn contact_vectors(w: &World, b: &Boundary) -> Vec<ContactVec> {
+    collect_vectors(w, |i, j| !(b.is_boundary[i] && b.is_boundary[j]), |_| true)
+}
+
+/// Contact vectors of a sub-assembly: loaded contacts with at least one disc centre inside the
+/// circle, each disc's side counted when that disc is inside.
+pub fn contact_vectors_in(w: &World, c: &Circle) -> Vec<ContactVec> {
+    let inside = inside_fn(w, c);
+    collect_vectors(w, |i, j| inside(i) || inside(j), inside)
+}
+
+fn inside_fn<'a>(w: &'a World, c: &'a Circle) -> impl Fn(usize) -> bool + 'a {
+    move |k| {
+        let d = &w.discs.kin[k];
+        (d.x - c.centre[0]).hypot(d.y - c.centre[1]) <= c.radius
+    }
+}
+
+fn collect_vectors(
+    w: &World,
+    pair_ok: impl Fn(usize, usize) -> bool,
+    side_ok: impl Fn(usize) -> bool,
+) -> Vec<ContactVec> {
+    let kin = &w.discs.kin;
+    let mut out = Vec::new();
+    for c in w.contacts() {
+        if c.force.fn_ <= 0.0 || !pair_ok(c.i, c.j) {
+            continue;
+        }
+        // Disc i: n, t = (−ny, nx), shear on i = ft along t. Disc j: −n, t_j = −t, the shear on
+        // j is −ft t = ft t_j: the same ft.
+        if side_ok(c.i) {
+            out.push(ContactVec { nx: c.n[0], ny: c.n[1], fn_: c.force.fn_, ft: c.force.ft, l: kin[c.i].r, disc: c.i, other: c.j });
+        }
+        if side_ok(c.j) {
+            out.push(ContactVec { nx: -c.n[0], ny: -c.n[1], fn_: c.force.fn_, ft: c.force.ft, l: kin[c.j].r, disc: c.j, other: c.i });
+        }
+    }
+    out
+}
+
+/// Packing statistics of the whole sample (V = polygon area, all discs counted).
+pub fn packing(w: &World, b: &Boundary) -> Packing {
+    let v = contact_vectors(w, b);
+    packing_of(&v, w.discs.len(), w.discs.solid_area(), b.area)
+}
+
+/// Second-order contact-normal anisotropy a = |(2/M_V) Σ e^{2iθ}| (3.17–3.18) with its
+/// direction θa in [0, π).
+pub fn normal_anisotropy(v: &[ContactVec]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    let (mut c, mut s) = (0.0, 0.0);
+    for x in v {
+        // cos 2θ = nx² − ny², sin 2θ = 2 nx ny.
+        c += x.nx * x.nx - x.ny * x.ny;
+        s += 2.0 * x.nx * x.ny;
+    }
+    let m = v.len() as f64;
+    let (c, s) = (2.0 * c / m, 2.0 * s / m);
+    let mut th = 0.5 * s.atan2(c);
+    if th < 0.0 {
+        th += std::f64::consts::PI;
+    }
+    (c.hypot(s), th)
+}
+
+/// Statistics of one sub-assembly circle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SubMeasurement {
+    pub circle: Circle,
+    /// σ_ij = (1/(π rc²)) Σ f_i l_j over the contacts of discs inside (4.16).
+    pub stress: Tensor,
+    pub invariants: StressInvariants,
+    pub packing: Packing,
+    /// Second-order contact anisotropy a and θa.
+    pub a: f64,
+    pub theta_a: f64,
+}
+
+/// The statistics of a sub-assembly circle: discs whose centres lie inside, V = π rc².
+pub fn sub_assembly(w: &World, c: &Circle) -> SubMeasurement {
+    let inside = inside_fn(w, c);
+    let volume = std::f64::consts::PI * c.radius * c.radius;
+    let mut s = [[0.0; 2]; 2];
+    let kin = &w.discs.kin;
+    for ct in w.contacts() {
+        let mut arm = 0.0;
+        if inside(ct.i) {
+            arm += kin[ct.i].r;
+        }
+        if inside(ct.j) {
+            arm += kin[ct.j].r;
+        }
+        if arm == 0.0 {
+            continue;
+        }
+        let f = [ct.force.fx, ct.force.fy];
+        for p in 0..2 {
+            for q in 0..2 {
+                s[p][q] += f[p] * arm * ct.n[q] / volume;
+            }
+        }
+    }
+    let (mut n, mut solid) = (0usize, 0.0);
+    for k in 0..kin.len() {
+        if inside(k) {
+            n += 1;
+            solid += std::f64::consts::PI * kin[k].r * kin[k].r;
+        }
+    }
+    let v = contact_vectors_in(w, c);
+    let (a, theta_a) = normal_anisotropy(&v);
+    SubMeasurement {
+        circle: *c,
+        stress: s,
+        invariants: stress_invariants(&s),
+        packing: packing_of(&v, n, solid, volume),
+        a,
+        theta_a,
+    }
+}
+
+/// Quasi-static indicators (METHOD §4): the largest out-of-balance force on a free disc over
+/// the largest contact force, and the largest disc speed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Balance {
+    pub max_unbalanced: f64,
+    pub max_contact_force: f64,
+    /// max_unbalanced / max_contact_force.
+    pub ratio: f64,
+    pub max_speed: f64,
+    /// ratio < 1% (DISC's criterion).
+    pub quasi_static: bool,
+}
+
+/// Out-of-balance of the interior (non-boundary) discs: boundary discs carry the apparatus
+/// force, so their resultant is not an imbalance.
+pub fn balance(w: &World, b: &Boundary) -> Balance {
+    let mut fu = 0.0f64;
+    let mut vmax = 0.0f64;
+    for (k, f) in w.discs.force.iter().enumerate() {
+        let d = &w.discs.kin[k];
+        vmax = vmax.max(d.vx.hypot(d.vy));
+        if !b.is_boundary[k] {
+            fu = fu.max(f[0].hypot(f[1]));
+        }
+    }
+    let fc = w.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+    let ratio = if fc > 0.0 { fu / fc } else { f64::INFINITY };
+    Balance { max_unbalanced: fu, max_contact_force: fc, ratio, max_speed: vmax, quasi_static: ratio < 0.01 }
+}
+
+/// Everything recorded at one data extract.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    pub cycle: u64,
+    /// Index of the stage running when the extract was taken.
+    pub stage: usize,
+    /// Accumulated strain (4.17) and its invariants (4.18).
+    pub strain: Tensor,
+    pub strain_inv: StrainInvariants,
+    /// Contact stress (4.16) and its invariants (3.40–3.42).
+    pub stress: Tensor,
+    pub stress_inv: StressInvariants,
+    /// Boundary-force stress (2.5).
+    pub boundary_stress: Tensor,
+    pub packing: Packing,
+    /// Second-order contact anisotropy a = |(2/M_V) Σ e^{2iθ}| and θa (quick check; the full
+    /// analysis is `disco-fabric`'s).
+    pub a: f64,
+    pub theta_a: f64,
+    pub boundary_discs: usize,
+    pub balance: Balance,
+    /// The strain rate applied in the last control update (v_i = ε̇_ij x_j), 1/time.
+    pub applied_rate: Tensor,
+    pub sub: Vec<SubMeasurement>,
+}
+
+/// Measure the sample now (the boundary must be current).
+pub fn measure(w: &World, b: &Boundary, gauge: &StrainGauge, subs: &[Circle]) -> Measurement {
+    let stress = contact_stress(w, b);
+    let v = contact_vectors(w, b);
+    let (a, theta_a) = normal_anisotropy(&v);
+    Measurement {
+        cycle: w.cycle,
+        stage: 0,
+        strain: gauge.eps,
+        strain_inv: strain_invariants(&gauge.eps),
+        stress,
+        stress_inv: stress_invariants(&stress),
+        boundary_stress: boundary_force_stress(w, b),
+        packing: packing_of(&v, w.discs.len(), w.discs.solid_area(), b.area),
+        a,
+        theta_a,
+        boundary_discs: b.vertices.len(),
+        balance: balance(w, b),
+        applied_rate: [[0.0; 2]; 2],
+        sub: subs.iter().map(|c| sub_assembly(w, c)).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn invariants_of_pure_shear() {
+        // σ = σn I + τ (e1⊗e2 + e2⊗e1): principal directions at π/4 (major, τ > 0).
+        let s = [[-2.0, 0.5], [0.5, -2.0]];
+        let i = stress_invariants(&s);
+        assert!((i.sigma_n + 2.0).abs() < 1e-15 && (i.sigma_t - 0.5).abs() < 1e-15);
+        assert!((i.theta_sigma - std::f64::consts::FRAC_PI_4).abs() < 1e-15);
+        let e = strain_invariants(&[[0.01, 0.02], [0.02, -0.01]]);
+        assert!((e.eps_t - (0.02f64.hypot(0.04))).abs() < 1e-15 && e.eps_n.abs() < 1e-15);
+    }
+}

@@ -1,0 +1,212 @@
+//! The flexible boundary of a near-circular sample (METHOD §3): the boundary discs are the discs
+//! whose centres are the vertices of the convex hull of all disc centres; the sample area V is
+//! the area of that polygon.
+//!
+//! The hull is found by Andrew's monotone chain. The x-order of the centres is kept between
+//! updates and re-sorted by insertion sort, which is O(N) for the nearly sorted order a
+//! quasi-static sample keeps, so an update costs O(N) and is cheap next to a cycle (measured by
+//! the `hull_update_cost` test in `tests/apparatus.rs`: a few percent of one cycle for 400
+//! discs). The apparatus (see [`crate::control`]) refreshes the hull every few cycles (its
+//! `hull_every`) and at every measurement: discs move ~1e-5 of a radius per cycle in a
+//! quasi-static test, so a disc that crosses a side is picked up a few cycles late at most.
+//!
+//! Polygon vertices are counter-clockwise; the outward normal of side a→b is
+//! (b − a) rotated by −90°, i.e. (dy, −dx)/|b − a|.
+
+use serde::{Deserialize, Serialize};
+
+use crate::world::World;
+
+/// One side of the boundary polygon, from vertex disc `a` to vertex disc `b` (counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Side {
+    pub a: usize,
+    pub b: usize,
+    /// Outward unit normal e.
+    pub normal: [f64; 2],
+    /// Side length S.
+    pub length: f64,
+}
+
+/// The boundary discs and the polygon through their centres.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Boundary {
+    /// Hull vertices, counter-clockwise, as disc indices (no collinear vertices).
+    pub vertices: Vec<usize>,
+    /// `is_boundary[k]`: disc k is a hull vertex.
+    pub is_boundary: Vec<bool>,
+    /// Polygon area V.
+    pub area: f64,
+    /// Polygon centroid x_c, the centre of the applied strain rate (4.20).
+    pub centroid: [f64; 2],
+    /// Disc indices sorted by (x, y) at the last update (kept to make the next sort O(N)).
+    order: Vec<usize>,
+    /// Hull updates that changed the vertex set.
+    pub changes: u64,
+}
+
+fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+}
+
+fn less(p: [f64; 2], q: [f64; 2]) -> bool {
+    p[0] < q[0] || (p[0] == q[0] && p[1] < q[1])
+}
+
+/// Convex hull (monotone chain) of `points` taken in `order`, which must be sorted by (x, y).
+/// Returns the vertex indices counter-clockwise starting from the lowest-x point; collinear
+/// points are left out.
+fn chain(points: &[[f64; 2]], order: &[usize]) -> Vec<usize> {
+    let n = order.len();
+    if n < 3 {
+        return order.to_vec();
+    }
+    let mut h: Vec<usize> = Vec::with_capacity(64);
+    for &k in order {
+        while h.len() >= 2 && cross(points[h[h.len() - 2]], points[h[h.len() - 1]], points[k]) <= 0.0 {
+            h.pop();
+        }
+        h.push(k);
+    }
+    let lower = h.len() + 1;
+    for &k in order.iter().rev().skip(1) {
+        while h.len() >= lower && cross(points[h[h.len() - 2]], points[h[h.len() - 1]], points[k]) <= 0.0 {
+            h.pop();
+        }
+        h.push(k);
+    }
+    h.pop();
+    h
+}
+
+/// Convex hull of a point set, counter-clockwise (for tests and one-off use).
+pub fn convex_hull(points: &[[f64; 2]]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by(|&a, &b| points[a][0].total_cmp(&points[b][0]).then(points[a][1].total_cmp(&points[b][1])));
+    chain(points, &order)
+}
+
+/// Area and centroid of a simple polygon given counter-clockwise (shoelace formula).
+pub fn polygon_area_centroid(p: &[[f64; 2]]) -> (f64, [f64; 2]) {
+    let n = p.len();
+    if n < 3 {
+        return (0.0, if n == 0 { [0.0; 2] } else { p[0] });
+    }
+    // Relative to the first vertex for accuracy.
+    let o = p[0];
+    let (mut a2, mut cx, mut cy) = (0.0, 0.0, 0.0);
+    for k in 1..n - 1 {
+        let (u, v) = ([p[k][0] - o[0], p[k][1] - o[1]], [p[k + 1][0] - o[0], p[k + 1][1] - o[1]]);
+        let c = u[0] * v[1] - u[1] * v[0];
+        a2 += c;
+        cx += c * (u[0] + v[0]);
+        cy += c * (u[1] + v[1]);
+    }
+    if a2 == 0.0 {
+        return (0.0, o);
+    }
+    (0.5 * a2, [o[0] + cx / (3.0 * a2), o[1] + cy / (3.0 * a2)])
+}
+
+impl Boundary {
+    /// The boundary of the world's current disc centres.
+    pub fn new(w: &World) -> Self {
+        let mut b = Boundary::default();
+        b.update(w);
+        b.changes = 0;
+        b
+    }
+
+    /// Recompute the hull of the current centres. Returns true if the vertex set changed.
+    pub fn update(&mut self, w: &World) -> bool {
+        let kin = &w.discs.kin;
+        let pts: Vec<[f64; 2]> = kin.iter().map(|k| [k.x, k.y]).collect();
+        if self.order.len() != pts.len() {
+            self.order = (0..pts.len()).collect();
+            self.order.sort_by(|&a, &b| pts[a][0].total_cmp(&pts[b][0]).then(pts[a][1].total_cmp(&pts[b][1])));
+        } else {
+            // Insertion sort: O(N) when the order barely changed since the last update.
+            let o = &mut self.order;
+            for i in 1..o.len() {
+                let k = o[i];
+                let mut j = i;
+                while j > 0 && less(pts[k], pts[o[j - 1]]) {
+                    o[j] = o[j - 1];
+                    j -= 1;
+                }
+                o[j] = k;
+            }
+        }
+        let hull = chain(&pts, &self.order);
+        let changed = hull != self.vertices;
+        if changed {
+            if self.is_boundary.len() != pts.len() {
+                self.is_boundary = vec![false; pts.len()];
+            }
+            for &k in &self.vertices {
+                self.is_boundary[k] = false;
+            }
+            for &k in &hull {
+                self.is_boundary[k] = true;
+            }
+            self.vertices = hull;
+            self.changes += 1;
+        }
+        let poly: Vec<[f64; 2]> = self.vertices.iter().map(|&k| pts[k]).collect();
+        let (a, c) = polygon_area_centroid(&poly);
+        self.area = a;
+        self.centroid = c;
+        changed
+    }
+
+    /// Recompute only the polygon area and centroid for the current vertex set.
+    pub fn update_area(&mut self, w: &World) {
+        let poly: Vec<[f64; 2]> =
+            self.vertices.iter().map(|&k| [w.discs.kin[k].x, w.discs.kin[k].y]).collect();
+        let (a, c) = polygon_area_centroid(&poly);
+        self.area = a;
+        self.centroid = c;
+    }
+
+    /// The polygon's sides with outward normals and lengths, for the current positions.
+    pub fn sides(&self, w: &World) -> Vec<Side> {
+        let n = self.vertices.len();
+        let kin = &w.discs.kin;
+        (0..n)
+            .map(|s| {
+                let (a, b) = (self.vertices[s], self.vertices[(s + 1) % n]);
+                let (dx, dy) = (kin[b].x - kin[a].x, kin[b].y - kin[a].y);
+                let length = dx.hypot(dy);
+                let normal = if length > 0.0 { [dy / length, -dx / length] } else { [0.0; 2] };
+                Side { a, b, normal, length }
+            })
+            .collect()
+    }
+
+    /// Is the point strictly outside the polygon of the current vertex positions (beyond some
+    /// side)? A disc whose centre is outside must become a boundary disc.
+    pub fn outside(&self, w: &World, p: [f64; 2]) -> bool {
+        let n = self.vertices.len();
+        let kin = &w.discs.kin;
+        (0..n).any(|s| {
+            let (a, b) = (&kin[self.vertices[s]], &kin[self.vertices[(s + 1) % n]]);
+            cross([a.x, a.y], [b.x, b.y], p) < 0.0
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn square_with_inner_and_collinear_points() {
+        let p = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5], [0.5, 0.0]];
+        let h = convex_hull(&p);
+        assert_eq!(h, vec![0, 1, 2, 3]);
+        let poly: Vec<_> = h.iter().map(|&k| p[k]).collect();
+        let (a, c) = polygon_area_centroid(&poly);
+        assert!((a - 1.0).abs() < 1e-15);
+        assert!((c[0] - 0.5).abs() < 1e-15 && (c[1] - 0.5).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,244 @@
+//! One boundary-control model (METHOD §3) and the apparatus that applies it.
+//!
+//! Every cycle each boundary disc at x gets the velocity v_i = ε̇_ij (x_j − x_c,j)   (4.20)
+//! about the polygon centroid x_c, where the applied strain rate is
+//!
+//!     ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::servo`]),
+//!
+//! a servo term being dropped for any entry where it opposes a non-zero prescribed rate and is
+//! larger, so a servo never swamps the prescribed strain rate. With
+//! [`BoundaryMotion::Responsive`] a boundary disc then responds to its own contact forces for
+//! that one step (the same update (4.14) as every disc; DISC's behaviour); with
+//! [`BoundaryMotion::Prescribed`] the velocity is imposed outright (pure strain control).
+//!
+//! Rates are strain per unit time (1/time), so a stiffer material with its smaller Δt (4.15)
+//! takes proportionally more cycles for the same strain, as in the thesis. Index order:
+//! v_i = ε̇_ij x_j, so ε̇12 = ∂v1/∂x2. Stresses are tension positive.
+//!
+//! DISC's modes as configurations of [`Control`]:
+//! - Mode 1 (constant boundary strain rate): `rate` only, no servos (e.g. ε̇11 = ε̇22 < 0).
+//! - Mode 2 (σ11 constant, ε̇22 prescribed): servo S11 held, `rate[1][1]` prescribed.
+//! - Mode 3 (hydrostatic servo): servo `Mean` only.
+//! - Mode 4 (prescribed rate + servo on the diagonal stresses): servos S11 and S22 (targets
+//!   σ22/σ11 = K0 for anisotropic compaction), plus any `rate`; shear at constant normal
+//!   stress is servo `Mean` + prescribed ε̇12 = ε̇21.
+//! - Modes 6 and 7 (σ22 constant, servo on all components: rotating principal stresses):
+//!   servos S22 held, S11 and S12 ramped to their targets.
+
+use serde::{Deserialize, Serialize};
+
+use crate::apparatus_measure::{StrainGauge, Tensor, contact_stress};
+use crate::boundary::Boundary;
+use crate::discs::Motion;
+use crate::health::DemError;
+use crate::servo::{Servo, servo_rate};
+use crate::world::World;
+
+/// How boundary discs move under the applied strain rate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum BoundaryMotion {
+    /// Velocity from (4.20), then respond to own forces for one step (DISC).
+    Responsive,
+    /// Velocity from (4.20) imposed outright (forces do not move boundary discs).
+    #[default]
+    Prescribed,
+}
+
+/// A boundary-control setting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Control {
+    /// Prescribed strain rate ε̇^b (1/time), v_i = ε̇_ij x_j.
+    pub rate: Tensor,
+    /// Servo-controlled components.
+    pub servos: Vec<Servo>,
+    /// Servo gain g (1/time): the largest servo strain rate, reached at 100% stress error.
+    pub gain: f64,
+    pub motion: BoundaryMotion,
+}
+
+impl Control {
+    /// Check the setting for values that make no sense.
+    pub fn validate(&self) -> Result<(), DemError> {
+        let bad = |m: String| Err(DemError::InvalidSetting(m));
+        if self.rate.iter().flatten().any(|x| !x.is_finite()) {
+            return bad("strain rate must be finite".into());
+        }
+        if !self.servos.is_empty() && !(self.gain > 0.0 && self.gain.is_finite()) {
+            return bad(format!("servo gain must be > 0, got {}", self.gain));
+        }
+        for (k, s) in self.servos.iter().enumerate() {
+            if !s.target.is_finite() || s.start.is_some_and(|x| !x.is_finite()) {
+                return bad(format!("servo {k}: target must be finite"));
+            }
+            if self.servos[..k].iter().any(|o| o.component == s.component) {
+                return bad(format!("servo {k}: component {:?} is controlled twice", s.component));
+            }
+        }
+        Ok(())
+    }
+
+    /// The normalisation for a servo target of zero: mean |normal target|.
+    fn normal_reference(&self) -> Option<f64> {
+        let n: Vec<f64> =
+            self.servos.iter().filter(|s| s.component.is_normal()).map(|s| s.target.abs()).collect();
+        let m = n.iter().sum::<f64>() / n.len().max(1) as f64;
+        (m > 0.0).then_some(m)
+    }
+}
+
+/// A control in force: the setting plus what was resolved when its stage began.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActiveControl {
+    pub control: Control,
+    /// Cycle at which it began.
+    pub start_cycle: u64,
+    /// Start value of each servo's ramp.
+    pub starts: Vec<f64>,
+}
+
+impl ActiveControl {
+    /// Begin `control` now, taking unspecified ramp starts from the measured stress.
+    pub fn begin(control: Control, cycle: u64, stress: &Tensor) -> Self {
+        let starts = control.servos.iter().map(|s| s.start.unwrap_or_else(|| s.component.of(stress))).collect();
+        ActiveControl { control, start_cycle: cycle, starts }
+    }
+
+    /// Current target of servo `k`.
+    pub fn target(&self, k: usize, cycle: u64) -> f64 {
+        self.control.servos[k].target_at(self.starts[k], cycle.saturating_sub(self.start_cycle))
+    }
+
+    /// Relative error of every servo against its *final* target, max over servos (0 if none).
+    pub fn final_error(&self, stress: &Tensor) -> f64 {
+        let sn = 0.5 * (stress[0][0] + stress[1][1]);
+        let reference = self.control.normal_reference().unwrap_or(sn.abs());
+        self.control
+            .servos
+            .iter()
+            .map(|s| {
+                let norm = if s.target.abs() > 0.0 { s.target.abs() } else { reference };
+                (s.component.of(stress) - s.target).abs() / norm
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// True once every ramp has reached its final target.
+    pub fn ramps_done(&self, cycle: u64) -> bool {
+        let e = cycle.saturating_sub(self.start_cycle);
+        self.control.servos.iter().all(|s| e >= s.ramp_cycles)
+    }
+
+    /// The applied strain rate for the measured stress.
+    pub fn rate(&self, stress: &Tensor, cycle: u64) -> Tensor {
+        let c = &self.control;
+        let mut servo = [[0.0; 2]; 2];
+        let sn = 0.5 * (stress[0][0] + stress[1][1]);
+        let reference = c.normal_reference().unwrap_or(sn.abs());
+        for (k, s) in c.servos.iter().enumerate() {
+            let target = self.target(k, cycle);
+            let norm = if target.abs() > 0.0 { target.abs() } else { reference };
+            let e = servo_rate(c.gain, target, s.component.of(stress), norm);
+            s.component.add_rate(&mut servo, e);
+        }
+        let mut l = c.rate;
+        for i in 0..2 {
+            for j in 0..2 {
+                let (p, s) = (c.rate[i][j], servo[i][j]);
+                // A servo never swamps an opposing prescribed rate: drop it then.
+                if !(p != 0.0 && s * p < 0.0 && s.abs() > p.abs()) {
+                    l[i][j] += s;
+                }
+            }
+        }
+        l
+    }
+}
+
+/// The apparatus: the flexible boundary, its strain gauge and the current applied rate.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Apparatus {
+    pub boundary: Boundary,
+    pub gauge: StrainGauge,
+    /// Cycles between control updates: hull refresh, strain increment, stress measurement and
+    /// new servo rate.
+    pub update_every: u64,
+    /// Applied strain rate (1/time) in force.
+    pub rate: Tensor,
+    /// Contact stress (4.16) at the last update.
+    pub stress: Tensor,
+    /// How boundary discs currently move.
+    pub motion: BoundaryMotion,
+    /// When true (relaxation), boundary discs are held still.
+    pub frozen: bool,
+}
+
+impl Apparatus {
+    /// An apparatus on the world's current discs (strain zero, no rate).
+    pub fn new(w: &mut World) -> Self {
+        w.prepare();
+        let boundary = Boundary::new(w);
+        let gauge = StrainGauge::new(w, &boundary);
+        let mut a = Apparatus {
+            boundary,
+            gauge,
+            update_every: 10,
+            rate: [[0.0; 2]; 2],
+            stress: [[0.0; 2]; 2],
+            motion: BoundaryMotion::Responsive,
+            frozen: false,
+        };
+        a.set_motion(w, BoundaryMotion::Prescribed);
+        a.stress = contact_stress(w, &a.boundary);
+        a
+    }
+
+    /// Switch how boundary discs move (sets their [`Motion`]).
+    pub fn set_motion(&mut self, w: &mut World, m: BoundaryMotion) {
+        self.motion = m;
+        self.apply_motions(w);
+    }
+
+    fn apply_motions(&self, w: &mut World) {
+        let held = self.frozen || self.motion == BoundaryMotion::Prescribed;
+        for k in 0..w.discs.len() {
+            let want = if held && self.boundary.is_boundary[k] { Motion::Prescribed } else { Motion::Free };
+            if w.discs.motion[k] != want {
+                w.set_motion(k, want);
+                if want == Motion::Prescribed {
+                    w.discs.kin[k].w = 0.0;
+                }
+            }
+        }
+    }
+
+    /// Freeze (or release) the boundary: frozen boundary discs are held still.
+    pub fn set_frozen(&mut self, w: &mut World, frozen: bool) {
+        self.frozen = frozen;
+        self.apply_motions(w);
+    }
+
+    /// Refresh the hull, close the strain increment, measure the stress. Returns whether the
+    /// boundary set changed.
+    pub fn refresh(&mut self, w: &mut World) -> bool {
+        let changed = self.boundary.update(w);
+        self.gauge.accumulate(w, &self.boundary);
+        if changed {
+            self.apply_motions(w);
+        }
+        self.stress = contact_stress(w, &self.boundary);
+        changed
+    }
+
+    /// One cycle: boundary velocities from (4.20), then the DEM cycle.
+    pub fn cycle(&mut self, w: &mut World) -> Result<(), DemError> {
+        let c = self.boundary.centroid;
+        let l = if self.frozen { [[0.0; 2]; 2] } else { self.rate };
+        for &k in &self.boundary.vertices {
+            let d = &mut w.discs.kin[k];
+            let (dx, dy) = (d.x - c[0], d.y - c[1]);
+            d.vx = l[0][0] * dx + l[0][1] * dy;
+            d.vy = l[1][0] * dx + l[1][1] * dy;
+        }
+        w.step()
+    }
+}

@@ -1,0 +1,298 @@
+//! Neighbour pairs: a cell grid finds every pair whose gap is below a skin distance; the list
+//! is reused across cycles and rebuilt only when some disc may have moved half the skin, so a
+//! cycle costs O(N). Pairs are kept sorted by (i, j) with i < j: that order is the fixed
+//! summation order of contact forces, and it lets a rebuild carry each shear spring over to the
+//! new list by a merge.
+//!
+//! The grid's cell is the largest diameter plus the skin, so polydisperse samples (radius ratio
+//! 10 or more) are handled exactly; small discs then share cells, which only costs at rebuilds.
+
+use serde::{Deserialize, Serialize};
+
+use crate::discs::Kin;
+use crate::domain::Domain;
+use crate::material::{DiscType, series};
+
+/// Per-pair constants derived from the two discs' types (series springs, min friction).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PairConst {
+    pub i: u32,
+    pub j: u32,
+    pub kn: f64,
+    pub ks: f64,
+    pub mu: f64,
+    pub coh: f64,
+    /// Periodic image shift added to x_j − x_i.
+    pub sx: f64,
+    pub sy: f64,
+}
+
+/// What the last force pass computed for a pair (zero when the discs do not touch).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PairForce {
+    /// Normal force, positive in compression (includes the normal dashpot).
+    pub fn_: f64,
+    /// Shear force on disc i along +t, t = (−n_y, n_x) (includes the shear dashpot).
+    pub ft: f64,
+    /// Resultant contact force on disc i (disc j gets the opposite).
+    pub fx: f64,
+    pub fy: f64,
+}
+
+/// The neighbour list with the persistent contact state.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Pairs {
+    /// (i, j), i < j, sorted.
+    pub keys: Vec<(u32, u32)>,
+    /// Periodic image of j relative to i, in cell lengths.
+    pub img: Vec<[i8; 2]>,
+    /// Shear spring force Fs (4.4), kept across cycles and rebuilds.
+    pub fs: Vec<f64>,
+    /// Last force pass, for measurement.
+    pub out: Vec<PairForce>,
+    #[serde(skip)]
+    pub(crate) consts: Vec<PairConst>,
+    /// For each disc k, `adj[adj_start[k]..adj_start[k+1]]` lists (pair << 1 | side) in
+    /// increasing pair order; side 0 = disc is i, 1 = disc is j.
+    #[serde(skip)]
+    pub(crate) adj_start: Vec<u32>,
+    #[serde(skip)]
+    pub(crate) adj: Vec<u32>,
+}
+
+impl Pairs {
+    pub fn len(&self) -> usize {
+        self.keys.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.keys.is_empty()
+    }
+
+    /// Rebuild the derived per-pair constants and the adjacency (after a rebuild, a change of
+    /// types, or loading a checkpoint).
+    pub(crate) fn refresh(&mut self, kin: &[Kin], ty: &[u32], types: &[DiscType], domain: &Domain) {
+        let (lx, ly) = match *domain {
+            Domain::Periodic { lx, ly } => (lx, ly),
+            Domain::Open => (0.0, 0.0),
+        };
+        self.consts.clear();
+        self.consts.reserve(self.keys.len());
+        for (p, &(i, j)) in self.keys.iter().enumerate() {
+            let (ta, tb) = (&types[ty[i as usize] as usize], &types[ty[j as usize] as usize]);
+            let img = self.img[p];
+            self.consts.push(PairConst {
+                i,
+                j,
+                kn: series(ta.kn(), tb.kn()),
+                ks: series(ta.ks(), tb.ks()),
+                mu: ta.mu.min(tb.mu),
+                coh: ta.cohesion.min(tb.cohesion),
+                sx: img[0] as f64 * lx,
+                sy: img[1] as f64 * ly,
+            });
+        }
+        let n = kin.len();
+        let mut deg = vec![0u32; n + 1];
+        for &(i, j) in &self.keys {
+            deg[i as usize + 1] += 1;
+            deg[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            deg[k + 1] += deg[k];
+        }
+        let mut fill = deg.clone();
+        self.adj = vec![0; 2 * self.keys.len()];
+        for (p, &(i, j)) in self.keys.iter().enumerate() {
+            let p = p as u32;
+            self.adj[fill[i as usize] as usize] = p << 1;
+            fill[i as usize] += 1;
+            self.adj[fill[j as usize] as usize] = (p << 1) | 1;
+            fill[j as usize] += 1;
+        }
+        self.adj_start = deg;
+    }
+
+    /// Find all pairs closer than `skin` (gap), keeping shear springs of surviving pairs.
+    pub(crate) fn rebuild(&mut self, kin: &[Kin], domain: &Domain, skin: f64) {
+        let new = find_pairs(kin, domain, skin);
+        let mut fs = Vec::with_capacity(new.len());
+        let mut out = Vec::with_capacity(new.len());
+        let mut old = 0usize;
+        for &(key, _) in &new {
+            while old < self.keys.len() && self.keys[old] < key {
+                old += 1;
+            }
+            if old < self.keys.len() && self.keys[old] == key {
+                fs.push(self.fs[old]);
+                out.push(self.out[old]);
+            } else {
+                fs.push(0.0);
+                out.push(PairForce::default());
+            }
+        }
+        self.keys = new.iter().map(|&(k, _)| k).collect();
+        self.img = new.iter().map(|&(_, im)| im).collect();
+        self.fs = fs;
+        self.out = out;
+    }
+}
+
+/// All pairs (i < j) with centre distance below r_i + r_j + skin, sorted, with their images.
+fn find_pairs(kin: &[Kin], domain: &Domain, skin: f64) -> Vec<((u32, u32), [i8; 2])> {
+    let n = kin.len();
+    if n < 2 {
+        return Vec::new();
+    }
+    let rmax = kin.iter().map(|k| k.r).fold(0.0, f64::max);
+    let mut cell = 2.0 * rmax + skin;
+    let (x0, y0, w, h, periodic) = match *domain {
+        Domain::Periodic { lx, ly } => (0.0, 0.0, lx, ly, Some((lx, ly))),
+        Domain::Open => {
+            let (mut xa, mut xb, mut ya, mut yb) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for k in kin {
+                xa = xa.min(k.x);
+                xb = xb.max(k.x);
+                ya = ya.min(k.y);
+                yb = yb.max(k.y);
+            }
+            (xa, ya, (xb - xa).max(cell), (yb - ya).max(cell), None)
+        }
+    };
+    // Keep the grid O(N) even if a stray disc spans a huge box.
+    while (w / cell) * (h / cell) > 4.0 * n as f64 + 16.0 {
+        cell *= 1.5;
+    }
+    let mut ncx = ((w / cell).floor() as usize).max(1);
+    let mut ncy = ((h / cell).floor() as usize).max(1);
+    if periodic.is_some() && (ncx < 3 || ncy < 3) {
+        // Too small a cell for a 3×3 stencil to see each image once: one cell, all pairs.
+        ncx = 1;
+        ncy = 1;
+    }
+    let (cw, ch) = (w / ncx as f64, h / ncy as f64);
+    let cell_of = |k: &Kin| -> usize {
+        let mut cx = ((k.x - x0) / cw).floor() as isize;
+        let mut cy = ((k.y - y0) / ch).floor() as isize;
+        if periodic.is_some() {
+            cx = cx.rem_euclid(ncx as isize);
+            cy = cy.rem_euclid(ncy as isize);
+        } else {
+            cx = cx.clamp(0, ncx as isize - 1);
+            cy = cy.clamp(0, ncy as isize - 1);
+        }
+        cy as usize * ncx + cx as usize
+    };
+    // Counting sort of discs into cells, stable in disc index.
+    let cells: Vec<usize> = kin.iter().map(cell_of).collect();
+    let mut start = vec![0usize; ncx * ncy + 1];
+    for &c in &cells {
+        start[c + 1] += 1;
+    }
+    for c in 0..ncx * ncy {
+        start[c + 1] += start[c];
+    }
+    let mut fill = start.clone();
+    let mut items = vec![0u32; n];
+    for (k, &c) in cells.iter().enumerate() {
+        items[fill[c]] = k as u32;
+        fill[c] += 1;
+    }
+    let mut pairs = Vec::with_capacity(3 * n);
+    let mut cand: Vec<(u32, [i8; 2])> = Vec::new();
+    let single = ncx == 1 && ncy == 1;
+    for i in 0..n {
+        cand.clear();
+        let a = &kin[i];
+        let c = cells[i];
+        let (cx, cy) = ((c % ncx) as isize, (c / ncx) as isize);
+        let visit = |cell: usize, cand: &mut Vec<(u32, [i8; 2])>| {
+            for &j in &items[start[cell]..start[cell + 1]] {
+                if j as usize <= i {
+                    continue;
+                }
+                let b = &kin[j as usize];
+                let (mut dx, mut dy) = (b.x - a.x, b.y - a.y);
+                let mut img = [0i8; 2];
+                if let Some((lx, ly)) = periodic {
+                    let ix = -(dx / lx).round();
+                    let iy = -(dy / ly).round();
+                    dx += ix * lx;
+                    dy += iy * ly;
+                    img = [ix as i8, iy as i8];
+                }
+                let cut = a.r + b.r + skin;
+                if dx * dx + dy * dy < cut * cut {
+                    cand.push((j, img));
+                }
+            }
+        };
+        if single {
+            visit(0, &mut cand);
+        } else {
+            for oy in -1..=1isize {
+                for ox in -1..=1isize {
+                    let (mut nx, mut ny) = (cx + ox, cy + oy);
+                    if periodic.is_some() {
+                        nx = nx.rem_euclid(ncx as isize);
+                        ny = ny.rem_euclid(ncy as isize);
+                    } else if nx < 0 || ny < 0 || nx >= ncx as isize || ny >= ncy as isize {
+                        continue;
+                    }
+                    visit(ny as usize * ncx + nx as usize, &mut cand);
+                }
+            }
+        }
+        cand.sort_unstable_by_key(|&(j, _)| j);
+        pairs.extend(cand.iter().map(|&(j, img)| ((i as u32, j), img)));
+    }
+    pairs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(kin: &[Kin], skin: f64) -> Vec<(u32, u32)> {
+        let mut v = Vec::new();
+        for i in 0..kin.len() {
+            for j in i + 1..kin.len() {
+                let (a, b) = (&kin[i], &kin[j]);
+                let d = ((b.x - a.x).powi(2) + (b.y - a.y).powi(2)).sqrt();
+                if d < a.r + b.r + skin {
+                    v.push((i as u32, j as u32));
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn grid_finds_exactly_the_brute_force_pairs_with_radius_ratio_ten() {
+        // Deterministic scatter of large and small discs.
+        let mut kin = Vec::new();
+        let mut s: u64 = 12345;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..600 {
+            let r = if k % 10 == 0 { 1.0 } else { 0.1 };
+            kin.push(Kin { x: rnd() * 30.0, y: rnd() * 20.0, r, ..Default::default() });
+        }
+        let got: Vec<_> = find_pairs(&kin, &Domain::Open, 0.05).into_iter().map(|p| p.0).collect();
+        assert_eq!(got, brute(&kin, 0.05));
+        assert!(!got.is_empty());
+    }
+
+    #[test]
+    fn periodic_pairs_cross_the_cell_edge_with_the_right_image() {
+        let kin = vec![
+            Kin { x: 0.5, y: 5.0, r: 1.0, ..Default::default() },
+            Kin { x: 9.6, y: 5.0, r: 1.0, ..Default::default() },
+            Kin { x: 5.0, y: 5.0, r: 1.0, ..Default::default() },
+        ];
+        let p = find_pairs(&kin, &Domain::Periodic { lx: 10.0, ly: 10.0 }, 0.1);
+        assert_eq!(p, vec![((0, 1), [-1, 0])]);
+    }
+}

@@ -1,0 +1,493 @@
+//! A scene and its calculation cycle: contact forces at x(N) from v(N−½), then (4.14) and
+//! (4.3) for every disc.
+//!
+//! Determinism: every disc sums its contact forces in increasing pair order, whether the
+//! forces are scattered sequentially or gathered in parallel, and every reduction runs over
+//! fixed chunks combined in order. A run is therefore bit-identical for any number of rayon
+//! threads, and a scene restored from its serialised state continues bit-identically.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::contact::{LawParams, force_range};
+use crate::discs::{Discs, Kin, Motion};
+use crate::domain::Domain;
+use crate::health::{DemError, HealthLimits};
+use crate::material::DiscType;
+use crate::neighbor::{PairForce, Pairs};
+
+/// Discs per chunk of the integrator and of every per-disc reduction.
+const DISC_CHUNK: usize = 1024;
+/// Pairs per chunk of the parallel force pass.
+const PAIR_CHUNK: usize = 2048;
+/// Below this many discs the parallel path costs more than it saves.
+const PAR_MIN_DISCS: usize = 8192;
+
+/// Scene-wide numerical settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Params {
+    /// Time step Δt.
+    pub dt: f64,
+    /// Global (mass-proportional) damping α of (4.10), 1/time.
+    pub alpha: f64,
+    /// Viscous contact damping β of (4.7), time.
+    pub beta: f64,
+    /// Body force per unit mass.
+    pub gravity: [f64; 2],
+    /// Neighbour-list skin distance (gap below which a pair is listed).
+    pub skin: f64,
+}
+
+/// When to use rayon inside one scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum Parallel {
+    /// Parallel when there are several threads and enough discs.
+    #[default]
+    Auto,
+    Never,
+    Always,
+}
+
+/// What the last cycle saw (cheap by-products of the integrator).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CycleStats {
+    /// Largest disc speed |v(N+½)|.
+    pub max_speed: f64,
+    /// Neighbour-list rebuilds so far.
+    pub rebuilds: u64,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct World {
+    pub types: Vec<DiscType>,
+    pub discs: Discs,
+    pub pairs: Pairs,
+    pub domain: Domain,
+    pub params: Params,
+    pub health: HealthLimits,
+    pub parallel: Parallel,
+    /// Cycles done.
+    pub cycle: u64,
+    pub stats: CycleStats,
+    /// Upper bound of any disc's displacement since the last neighbour rebuild.
+    disp_bound: f64,
+    /// Derived data must be recomputed before the next force pass (always after loading).
+    #[serde(skip, default = "stale_after_load")]
+    stale: bool,
+}
+
+impl World {
+    /// An empty scene. Δt is set from the types by [`World::set_time_step_fraction`].
+    pub fn new(types: Vec<DiscType>, domain: Domain) -> Result<Self, DemError> {
+        for (ty, t) in types.iter().enumerate() {
+            t.validate().map_err(|reason| DemError::InvalidType { ty, reason })?;
+        }
+        let rmin = types.iter().map(|t| t.radius).fold(f64::MAX, f64::min);
+        let mut w = World {
+            types,
+            discs: Discs::default(),
+            pairs: Pairs::default(),
+            domain,
+            params: Params { dt: 0.0, alpha: 0.0, beta: 0.0, gravity: [0.0; 2], skin: 0.1 * rmin },
+            health: HealthLimits::default(),
+            parallel: Parallel::Auto,
+            cycle: 0,
+            stats: CycleStats::default(),
+            disp_bound: f64::INFINITY,
+            stale: true,
+        };
+        w.set_time_step_fraction(0.2)?;
+        Ok(w)
+    }
+
+    /// Add a disc at rest; returns its index.
+    pub fn add_disc(&mut self, x: f64, y: f64, ty: u32) -> usize {
+        assert!((ty as usize) < self.types.len(), "disc type {ty} does not exist");
+        self.stale = true;
+        self.disp_bound = f64::INFINITY;
+        self.discs.push(x, y, ty, &self.types)
+    }
+
+    /// The critical time step of (4.15): min over types of 2√(m/k) for k = kn and ks, with the
+    /// type that sets it.
+    pub fn critical_time_step(&self) -> (f64, usize) {
+        let mut best = (f64::MAX, 0);
+        for (ty, t) in self.types.iter().enumerate() {
+            let k = t.kn().max(t.ks());
+            let dt = 2.0 * (t.mass() / k).sqrt();
+            if dt < best.0 {
+                best = (dt, ty);
+            }
+        }
+        best
+    }
+
+    /// Δt = frac × critical step (4.15). Fractions ≥ 1 are refused: they are unstable.
+    pub fn set_time_step_fraction(&mut self, frac: f64) -> Result<(), DemError> {
+        let (crit, ty) = self.critical_time_step();
+        if !(frac > 0.0 && frac.is_finite()) {
+            return Err(DemError::InvalidSetting(format!(
+                "time-step fraction must be > 0, got {frac}"
+            )));
+        }
+        if frac >= 1.0 {
+            return Err(DemError::TimeStepAboveStability { dt: frac * crit, crit, ratio: frac, ty });
+        }
+        self.params.dt = frac * crit;
+        self.stale = true;
+        Ok(())
+    }
+
+    /// Set Δt directly, without the stability check (for tests of the run-time checks).
+    pub fn set_time_step_unchecked(&mut self, dt: f64) {
+        self.params.dt = dt;
+        self.stale = true;
+    }
+
+    /// Mark derived data (per-disc factors, pair constants) for recomputation, e.g. after
+    /// changing types, motion modes, α or Δt.
+    pub fn invalidate(&mut self) {
+        self.stale = true;
+    }
+
+    /// Force a neighbour rebuild before the next cycle (e.g. after moving discs by hand).
+    pub fn invalidate_neighbors(&mut self) {
+        self.disp_bound = f64::INFINITY;
+    }
+
+    /// Set a disc's motion mode.
+    pub fn set_motion(&mut self, k: usize, m: Motion) {
+        self.discs.motion[k] = m;
+        self.stale = true;
+    }
+
+    /// Recompute everything derived from types, motion modes, Δt and α (cheap: O(N + pairs)).
+    fn refresh(&mut self) {
+        let p = self.params;
+        let a = 0.5 * p.alpha * p.dt;
+        let (c1, c2) = ((1.0 - a) / (1.0 + a), p.dt / (1.0 + a));
+        let d = &mut self.discs;
+        d.integ.clear();
+        for k in 0..d.kin.len() {
+            let t = &self.types[d.ty[k] as usize];
+            d.kin[k].r = t.radius;
+            d.integ.push(match d.motion[k] {
+                Motion::Free => [c1, c2 / t.mass(), c2 / t.inertia(), c2],
+                Motion::Prescribed => [1.0, 0.0, 0.0, 0.0],
+            });
+        }
+        self.pairs.refresh(&self.discs.kin, &self.discs.ty, &self.types, &self.domain);
+        self.stale = false;
+    }
+
+    /// Rebuild the neighbour list now (wrapping periodic positions into the cell first).
+    pub fn rebuild_neighbors(&mut self) {
+        if let Domain::Periodic { lx, ly } = self.domain {
+            for k in &mut self.discs.kin {
+                k.x = k.x.rem_euclid(lx);
+                k.y = k.y.rem_euclid(ly);
+            }
+        }
+        self.pairs.rebuild(&self.discs.kin, &self.domain, self.params.skin);
+        self.pairs.refresh(&self.discs.kin, &self.discs.ty, &self.types, &self.domain);
+        self.disp_bound = 0.0;
+        self.stats.rebuilds += 1;
+    }
+
+    /// Make derived data current (called by [`World::step`]; public for measurement code
+    /// that reads pair constants before the first cycle).
+    pub fn prepare(&mut self) {
+        if self.stale {
+            self.refresh();
+        }
+        if self.disp_bound >= 0.5 * self.params.skin {
+            self.rebuild_neighbors();
+        }
+    }
+
+    fn use_parallel(&self) -> bool {
+        match self.parallel {
+            Parallel::Never => false,
+            Parallel::Always => true,
+            Parallel::Auto => {
+                rayon::current_num_threads() > 1 && self.discs.len() >= PAR_MIN_DISCS
+            }
+        }
+    }
+
+    /// One calculation cycle.
+    pub fn step(&mut self) -> Result<(), DemError> {
+        self.prepare();
+        let law = LawParams { dt: self.params.dt, beta: self.params.beta };
+        let damp = law.beta > 0.0;
+        let fric = self.pairs.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
+        match (damp, fric) {
+            (false, false) => self.forces::<false, false>(law),
+            (false, true) => self.forces::<false, true>(law),
+            (true, false) => self.forces::<true, false>(law),
+            (true, true) => self.forces::<true, true>(law),
+        }
+        let g = self.params.gravity;
+        let (sum_v2, max_v2) = if g == [0.0, 0.0] {
+            self.integrate::<false>()
+        } else {
+            self.integrate::<true>()
+        };
+        self.cycle += 1;
+        let max_speed = max_v2.sqrt();
+        self.stats.max_speed = max_speed;
+        self.disp_bound += max_speed * self.params.dt;
+        self.check(sum_v2)
+    }
+
+    /// Run `n` cycles, stopping at the first numerical failure.
+    pub fn run(&mut self, n: u64) -> Result<(), DemError> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Contact forces into `discs.force` (moment = r Σ Fs, (4.6)).
+    fn forces<const DAMP: bool, const FRIC: bool>(&mut self, law: LawParams) {
+        let parallel = self.use_parallel();
+        let kin = &self.discs.kin;
+        let pairs = &mut self.pairs;
+        let force = &mut self.discs.force;
+        if !parallel {
+            force.iter_mut().for_each(|f| *f = [0.0; 3]);
+            force_range::<DAMP, FRIC>(
+                &pairs.consts,
+                &mut pairs.fs,
+                &mut pairs.out,
+                kin,
+                law,
+                |_, i, j, f| {
+                    let (ri, rj) = (kin[i].r, kin[j].r);
+                    let a = &mut force[i];
+                    a[0] += f.fx;
+                    a[1] += f.fy;
+                    a[2] += f.ft * ri;
+                    let b = &mut force[j];
+                    b[0] -= f.fx;
+                    b[1] -= f.fy;
+                    b[2] += f.ft * rj;
+                },
+            );
+            return;
+        }
+        pairs
+            .consts
+            .par_chunks(PAIR_CHUNK)
+            .zip(pairs.fs.par_chunks_mut(PAIR_CHUNK))
+            .zip(pairs.out.par_chunks_mut(PAIR_CHUNK))
+            .for_each(|((c, fs), out)| {
+                force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, _, _, _| {});
+            });
+        let (out, adj, start) = (&pairs.out, &pairs.adj, &pairs.adj_start);
+        force.par_chunks_mut(DISC_CHUNK).enumerate().for_each(|(ci, chunk)| {
+            for (o, f) in chunk.iter_mut().enumerate() {
+                let k = ci * DISC_CHUNK + o;
+                let r = kin[k].r;
+                let mut s = [0.0f64; 3];
+                for &e in &adj[start[k] as usize..start[k + 1] as usize] {
+                    let pf: &PairForce = &out[(e >> 1) as usize];
+                    if e & 1 == 0 {
+                        s[0] += pf.fx;
+                        s[1] += pf.fy;
+                    } else {
+                        s[0] -= pf.fx;
+                        s[1] -= pf.fy;
+                    }
+                    s[2] += pf.ft * r;
+                }
+                *f = s;
+            }
+        });
+    }
+
+    /// (4.14) and (4.3) for every disc; returns (Σ|v|², max |v|²) over fixed chunks.
+    fn integrate<const GRAV: bool>(&mut self) -> (f64, f64) {
+        let dt = self.params.dt;
+        let g = self.params.gravity;
+        let parallel = self.use_parallel();
+        let d = &mut self.discs;
+        let chunk = |kin: &mut [Kin], rot: &mut [f64], force: &[[f64; 3]], integ: &[[f64; 4]]| {
+            let (mut sum, mut max) = (0.0f64, 0.0f64);
+            for (((k, th), f), c) in kin.iter_mut().zip(rot.iter_mut()).zip(force).zip(integ) {
+                let [c1, am, ai, ag] = *c;
+                k.vx = k.vx * c1 + f[0] * am;
+                k.vy = k.vy * c1 + f[1] * am;
+                if GRAV {
+                    k.vx += g[0] * ag;
+                    k.vy += g[1] * ag;
+                }
+                k.w = k.w * c1 + f[2] * ai;
+                k.x += k.vx * dt;
+                k.y += k.vy * dt;
+                *th += k.w * dt;
+                let v2 = k.vx * k.vx + k.vy * k.vy;
+                sum += v2 + k.w * k.w * k.r * k.r;
+                max = max.max(v2);
+            }
+            (sum, max)
+        };
+        let parts: Vec<(f64, f64)> = if parallel {
+            d.kin
+                .par_chunks_mut(DISC_CHUNK)
+                .zip(d.rot.par_chunks_mut(DISC_CHUNK))
+                .zip(d.force.par_chunks(DISC_CHUNK))
+                .zip(d.integ.par_chunks(DISC_CHUNK))
+                .map(|(((k, r), f), c)| chunk(k, r, f, c))
+                .collect()
+        } else {
+            d.kin
+                .chunks_mut(DISC_CHUNK)
+                .zip(d.rot.chunks_mut(DISC_CHUNK))
+                .zip(d.force.chunks(DISC_CHUNK))
+                .zip(d.integ.chunks(DISC_CHUNK))
+                .map(|(((k, r), f), c)| chunk(k, r, f, c))
+                .collect()
+        };
+        parts.iter().fold((0.0, 0.0), |(s, m), &(ps, pm)| (s + ps, m.max(pm)))
+    }
+
+    /// Per-cycle and periodic health checks.
+    fn check(&self, sum_v2: f64) -> Result<(), DemError> {
+        let cycle = self.cycle;
+        if !sum_v2.is_finite() {
+            return Err(self.find_non_finite());
+        }
+        let dt = self.params.dt;
+        let lim = self.health.max_step_move;
+        if self.stats.max_speed * dt > lim * self.min_radius() {
+            // Only then look for the culprit.
+            for (k, d) in self.discs.kin.iter().enumerate() {
+                let speed = (d.vx * d.vx + d.vy * d.vy).sqrt();
+                let moved = speed * dt / d.r;
+                if moved > lim {
+                    return Err(DemError::Runaway { cycle, disc: k, speed, moved });
+                }
+            }
+        }
+        if self.health.check_every > 0 && cycle % self.health.check_every == 0 {
+            self.check_overlaps()?;
+        }
+        Ok(())
+    }
+
+    fn min_radius(&self) -> f64 {
+        self.types.iter().map(|t| t.radius).fold(f64::MAX, f64::min)
+    }
+
+    fn find_non_finite(&self) -> DemError {
+        let cycle = self.cycle;
+        for (k, d) in self.discs.kin.iter().enumerate() {
+            let what = if !(d.x.is_finite() && d.y.is_finite()) {
+                "position"
+            } else if !(d.vx.is_finite() && d.vy.is_finite()) {
+                "velocity"
+            } else if !d.w.is_finite() {
+                "angular velocity"
+            } else {
+                continue;
+            };
+            return DemError::NonFinite { cycle, disc: k, what };
+        }
+        DemError::NonFinite { cycle, disc: 0, what: "velocity sum" }
+    }
+
+    /// Largest overlap relative to the smaller radius, over all pairs.
+    pub fn check_overlaps(&self) -> Result<(), DemError> {
+        let limit = self.health.max_overlap;
+        for c in &self.pairs.consts {
+            let (a, b) = (&self.discs.kin[c.i as usize], &self.discs.kin[c.j as usize]);
+            let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+            let delta = a.r + b.r - (dx * dx + dy * dy).sqrt();
+            let ratio = delta / a.r.min(b.r);
+            if ratio > limit {
+                return Err(DemError::Overlap {
+                    cycle: self.cycle,
+                    i: c.i as usize,
+                    j: c.j as usize,
+                    ratio,
+                    limit,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Pairs currently touching, with their geometry: (i, j, unit normal i→j, distance, force).
+    pub fn contacts(&self) -> impl Iterator<Item = Contact> + '_ {
+        self.pairs.consts.iter().zip(&self.pairs.out).filter_map(move |(c, o)| {
+            let (a, b) = (&self.discs.kin[c.i as usize], &self.discs.kin[c.j as usize]);
+            let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+            let d = (dx * dx + dy * dy).sqrt();
+            if d >= a.r + b.r || d == 0.0 {
+                return None;
+            }
+            Some(Contact {
+                i: c.i as usize,
+                j: c.j as usize,
+                n: [dx / d, dy / d],
+                dist: d,
+                overlap: a.r + b.r - d,
+                force: *o,
+            })
+        })
+    }
+
+    /// Largest out-of-balance force |ΣF| over free discs, and the largest contact force.
+    pub fn unbalanced(&self) -> (f64, f64) {
+        let mut fmax = 0.0f64;
+        for (f, m) in self.discs.force.iter().zip(&self.discs.motion) {
+            if *m == Motion::Free {
+                fmax = fmax.max((f[0] * f[0] + f[1] * f[1]).sqrt());
+            }
+        }
+        let cmax = self.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+        (fmax, cmax)
+    }
+
+    /// Change the periodic cell affinely by strains (exx, eyy): positions and cell scale by
+    /// (1 + e). Used to compact periodic packings. O(N + pairs), no full refresh.
+    pub fn deform_periodic(&mut self, exx: f64, eyy: f64) {
+        if let Domain::Periodic { lx, ly } = self.domain {
+            let (fx, fy) = (1.0 + exx, 1.0 + eyy);
+            for k in &mut self.discs.kin {
+                k.x *= fx;
+                k.y *= fy;
+            }
+            let (lx, ly) = (lx * fx, ly * fy);
+            self.domain = Domain::Periodic { lx, ly };
+            for (c, img) in self.pairs.consts.iter_mut().zip(&self.pairs.img) {
+                c.sx = img[0] as f64 * lx;
+                c.sy = img[1] as f64 * ly;
+            }
+            // Gaps between listed neighbours change by at most strain × cutoff.
+            self.disp_bound += (exx.abs() + eyy.abs()) * (2.0 * self.max_radius() + self.params.skin);
+        }
+    }
+
+    fn max_radius(&self) -> f64 {
+        self.types.iter().map(|t| t.radius).fold(0.0, f64::max)
+    }
+}
+
+fn stale_after_load() -> bool {
+    true
+}
+
+/// A touching pair as seen by measurement code.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    pub i: usize,
+    pub j: usize,
+    /// Unit normal from i to j.
+    pub n: [f64; 2],
+    /// Centre distance.
+    pub dist: f64,
+    pub overlap: f64,
+    pub force: PairForce,
+}

@@ -1,0 +1,85 @@
+//! Whole-assembly properties: determinism across thread counts and through serialisation,
+//! and relaxation of a dense polydisperse packing to static equilibrium.
+
+use disco_dem::packing::{PackingSpec, dense_periodic};
+use disco_dem::*;
+use std::sync::OnceLock;
+
+/// One dense 1000-disc μ = 0.5 packing per test binary.
+fn packing() -> &'static World {
+    static W: OnceLock<World> = OnceLock::new();
+    W.get_or_init(|| dense_periodic(&PackingSpec::thesis(0.5, 7)).expect("packing"))
+}
+
+/// Every bit of the dynamic state.
+fn bits(w: &World) -> Vec<u64> {
+    let mut v = Vec::new();
+    for k in &w.discs.kin {
+        v.extend([k.x, k.y, k.vx, k.vy, k.w].map(f64::to_bits));
+    }
+    v.extend(w.discs.rot.iter().map(|x| x.to_bits()));
+    v.extend(w.pairs.fs.iter().map(|x| x.to_bits()));
+    v
+}
+
+/// Shake the packing: a shear-like velocity field, so contacts slide and rebuild.
+fn shaken() -> World {
+    let mut w = packing().clone();
+    for k in &mut w.discs.kin {
+        k.vx += 10.0 * (k.y * 0.1).sin();
+        k.vy += 10.0 * (k.x * 0.1).cos();
+    }
+    w.params.beta = 1e-7;
+    w.params.alpha = 0.0;
+    w.invalidate();
+    w
+}
+
+fn run_on(threads: usize, parallel: Parallel, cycles: u64) -> World {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let mut w = shaken();
+        w.parallel = parallel;
+        w.run(cycles).expect("stable run");
+        w
+    })
+}
+
+#[test]
+fn a_1000_disc_run_is_bit_identical_on_one_and_two_threads() {
+    let one = run_on(1, Parallel::Never, 3000);
+    let two = run_on(2, Parallel::Always, 3000);
+    let three = run_on(3, Parallel::Always, 3000);
+    assert!(one.stats.rebuilds > packing().stats.rebuilds, "the run rebuilt its neighbour list");
+    assert!(one.pairs.fs.iter().any(|&f| f != 0.0), "shear springs are loaded");
+    assert_eq!(bits(&one), bits(&two));
+    assert_eq!(bits(&one), bits(&three));
+}
+
+#[test]
+fn a_run_restored_from_its_serialised_state_continues_bit_identically() {
+    let mut a = shaken();
+    a.run(1000).unwrap();
+    let bytes = postcard::to_stdvec(&a).unwrap();
+    let mut b: World = postcard::from_bytes(&bytes).unwrap();
+    a.run(1500).unwrap();
+    b.run(1500).unwrap();
+    assert_eq!(bits(&a), bits(&b));
+}
+
+#[test]
+fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
+    let mut w = packing().clone();
+    assert_eq!(w.discs.len(), 1000);
+    let radii: Vec<f64> = w.types.iter().map(|t| t.radius).collect();
+    assert!(radii.iter().cloned().fold(0.0, f64::max) / radii.iter().cloned().fold(9.0, f64::min) >= 3.0);
+    w.run(2000).unwrap();
+    let (fu, fc) = w.unbalanced();
+    assert!(fu < 1e-3 * fc, "out-of-balance ratio {}", fu / fc);
+    let s = measure::cell_stress(&w);
+    let p = -(s[0][0] + s[1][1]) / 2.0;
+    assert!((p - 2.0e6).abs() < 0.02 * 2.0e6, "mean stress {p}");
+    let loaded = w.contacts().filter(|c| c.force.fn_ > 0.0).count();
+    let gamma = 2.0 * loaded as f64 / w.discs.len() as f64;
+    assert!(gamma > 3.0 && gamma < 4.5, "coordination {gamma}");
+}
