@@ -20,7 +20,7 @@ use crate::world::World;
 pub type Tensor = [[f64; 2]; 2];
 
 /// A sub-assembly circle (centre, radius) inside the sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Circle {
     pub centre: [f64; 2],
     pub radius: f64,
@@ -243,7 +243,7 @@ pub fn contact_vectors(w: &World, b: &Boundary) -> Vec<ContactVec> {
 /// circle, each disc's side counted when that disc is inside.
 pub fn contact_vectors_in(w: &World, c: &Circle) -> Vec<ContactVec> {
     let inside = inside_fn(w, c);
-    collect_vectors(w, |i, j| inside(i) || inside(j), inside)
+    collect_vectors(w, |i, j| inside(i) || inside(j), &inside)
 }
 
 fn inside_fn<'a>(w: &'a World, c: &'a Circle) -> impl Fn(usize) -> bool + 'a {

@@ -6,7 +6,10 @@
 //! Equation numbers (x.y) refer to Bathurst (1985).
 
 pub mod bench;
+pub mod apparatus_measure;
+pub mod boundary;
 pub mod contact;
+pub mod control;
 pub mod discs;
 pub mod domain;
 pub mod health;
@@ -14,7 +17,11 @@ pub mod material;
 pub mod measure;
 pub mod neighbor;
 pub mod packing;
+pub mod sample;
+pub mod servo;
 pub mod sizes;
+pub mod stage;
+pub mod test;
 pub mod world;
 
 pub use discs::{Discs, Kin, Motion};

@@ -58,6 +58,9 @@ pub struct Pairs {
     pub(crate) adj_start: Vec<u32>,
     #[serde(skip)]
     pub(crate) adj: Vec<u32>,
+    /// Some pair can carry shear (μ > 0 or cohesion > 0): decided at refresh, not per cycle.
+    #[serde(skip)]
+    pub(crate) any_friction: bool,
 }
 
 impl Pairs {
@@ -92,6 +95,7 @@ impl Pairs {
                 sy: img[1] as f64 * ly,
             });
         }
+        self.any_friction = self.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
         let n = kin.len();
         let mut deg = vec![0u32; n + 1];
         for &(i, j) in &self.keys {

@@ -220,7 +220,7 @@ impl World {
         self.prepare();
         let law = LawParams { dt: self.params.dt, beta: self.params.beta };
         let damp = law.beta > 0.0;
-        let fric = self.pairs.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
+        let fric = self.pairs.any_friction;
         match (damp, fric) {
             (false, false) => self.forces::<false, false>(law),
             (false, true) => self.forces::<false, true>(law),

@@ -1,6 +1,7 @@
 //! `disco`: the command-line program. It parses arguments and dispatches to the libraries.
 
 mod cmd_bench;
+mod cmd_campaign;
 mod cmd_fabric;
 
 use std::path::PathBuf;
@@ -30,6 +31,44 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_bench::Format,
     },
+    /// Validate a campaign file and list the jobs it expands to.
+    Check {
+        campaign: PathBuf,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
+    /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated).
+    Submit {
+        campaign: PathBuf,
+        #[arg(long)]
+        db: PathBuf,
+    },
+    /// List the jobs in a database.
+    Status {
+        #[arg(long)]
+        db: PathBuf,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
+    /// Cancel a job (id, unique id prefix or test name).
+    Cancel {
+        #[arg(long)]
+        db: PathBuf,
+        job: String,
+    },
+    /// Result tables.
+    Query {
+        #[arg(long)]
+        db: PathBuf,
+        #[command(subcommand)]
+        what: QueryWhat,
+    },
+    /// Export every table of a database as CSV files into a directory.
+    Export {
+        #[arg(long)]
+        db: PathBuf,
+        dir: PathBuf,
+    },
     /// Fabric and contact-force anisotropy of a CSV of contact vectors (nx,ny,fn,ft,l[,nz]).
     Fabric {
         #[arg(long)]
@@ -41,6 +80,22 @@ enum Cmd {
     },
 }
 
+#[derive(Subcommand)]
+enum QueryWhat {
+    /// One row per job: φ_max and steady-state φ_∞ against interparticle friction.
+    FrictionAngles {
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
+    /// One row per data extract of a job.
+    Extracts {
+        #[arg(long)]
+        job: String,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
@@ -48,5 +103,14 @@ fn main() -> anyhow::Result<()> {
             cmd_bench::run(discs, cycles, threads, seed, format)
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
+        Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
+        Cmd::Submit { campaign, db } => cmd_campaign::submit(&campaign, &db),
+        Cmd::Status { db, format } => cmd_campaign::status(&db, format),
+        Cmd::Cancel { db, job } => cmd_campaign::cancel(&db, &job),
+        Cmd::Query { db, what } => match what {
+            QueryWhat::FrictionAngles { format } => cmd_campaign::query_friction_angles(&db, format),
+            QueryWhat::Extracts { job, format } => cmd_campaign::query_extracts(&db, &job, format),
+        },
+        Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
     }
 }

@@ -1,0 +1,480 @@
+//! Making samples (METHOD §5), after DISC's AUTODISC:
+//!
+//! 1. **Placement.** Discs, in a seeded random order, are placed without overlap at a random
+//!    angle and a random *radial distance* (uniform in ρ, not in area) inside a circle, so the
+//!    number density falls off as 1/ρ — on purpose, because compaction from the boundary
+//!    would otherwise leave a dense rim around a loose core. A disc that finds no room after
+//!    many tries widens the circle by 5%.
+//! 2. **Geometric pre-compaction.** In passes, every disc (nearest to the centre first) moves
+//!    toward the centre by at most a fifth of its radius, stopping short of the first disc it
+//!    would touch; a blocked disc slides along the blocker's tangent if that still brings it
+//!    closer. Nothing ever overlaps. Passes stop when the discs barely move.
+//! 3. **DEM compaction with the apparatus** ([`crate::control`]), three stages of a
+//!    [`TestRun`]: mode 1 constant-rate isotropic compaction with μ = 0 until |σn| reaches 20%
+//!    of the target; mode 3 hydrostatic servo to σn with μ = 0 until within 1% and the
+//!    out-of-balance ratio is under 2e-2 (frictionless packings near jamming relax very
+//!    slowly, so this stage stops at a loose balance); then the test's friction with servos on
+//!    σ11, σ22 (and σ12 = 0) — σ11 = σ22 = σn, or for an anisotropic sample σ22/σ11 = K0 with
+//!    mean stress σn — until within 0.5% and the out-of-balance ratio is under 5e-3.
+//!
+//! Seeded and reproducible: the same spec gives the bit-identical sample.
+//! Units: thesis dimensionless values; stresses tension positive.
+
+use std::collections::HashMap;
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::apparatus_measure::{Measurement, packing};
+use crate::control::{Apparatus, BoundaryMotion, Control};
+use crate::domain::Domain;
+use crate::health::DemError;
+use crate::material::{DiscType, Stiffness};
+use crate::servo::{Component, Servo};
+use crate::stage::{EndCondition, Stage, suggested_gain};
+use crate::test::{Event, TestError, TestRun};
+use crate::world::World;
+
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum SampleError {
+    #[error("invalid sample: {0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Dem(#[from] DemError),
+    #[error("sample compaction failed: {0}")]
+    Test(#[from] TestError),
+    #[error("sample compaction stage '{stage}' did not converge in {cycles} cycles ({what})")]
+    NotConverged { stage: String, cycles: u64, what: String },
+}
+
+/// What sample to make.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleSpec {
+    /// (radius, count) rows (see [`crate::sizes`]).
+    pub sizes: Vec<(f64, usize)>,
+    pub density: f64,
+    /// kn·r, constant across sizes (thesis 3.75e10).
+    pub kn_r: f64,
+    pub ks_over_kn: f64,
+    /// The test's friction coefficient (used in the last compaction stage).
+    pub mu: f64,
+    /// Target mean stress, tension positive (thesis −2.0e6).
+    pub sigma_n: f64,
+    /// σ22/σ11 of the final stage (1 for an isotropic sample).
+    pub k0: f64,
+    pub seed: u64,
+    /// Δt as a fraction of the critical step (4.15).
+    pub time_step_fraction: f64,
+    /// Global damping α as a fraction of 2/Δt_crit (the smallest disc's contact frequency).
+    pub damping: f64,
+    /// Cycle limit of each compaction stage.
+    pub max_cycles: u64,
+}
+
+impl SampleSpec {
+    /// A thesis-like sample: the named size distribution (scaled to `discs` if given), ρ = 1,
+    /// kn·r = 3.75e10, ks/kn = 1, σn = −2.0e6, isotropic.
+    pub fn thesis(sizes: Vec<(f64, usize)>, mu: f64, seed: u64) -> Self {
+        SampleSpec {
+            sizes,
+            density: 1.0,
+            kn_r: 3.75e10,
+            ks_over_kn: 1.0,
+            mu,
+            sigma_n: -2.0e6,
+            k0: 1.0,
+            seed,
+            time_step_fraction: 0.2,
+            damping: 0.01,
+            max_cycles: 200_000,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), SampleError> {
+        let bad = |m: String| Err(SampleError::Invalid(m));
+        if self.sizes.iter().map(|s| s.1).sum::<usize>() < 3 {
+            return bad("a sample needs at least 3 discs".into());
+        }
+        if let Some(r) = self.sizes.iter().find(|s| !(s.0 > 0.0 && s.0.is_finite())) {
+            return bad(format!("radius must be > 0, got {}", r.0));
+        }
+        if !(self.sigma_n < 0.0 && self.sigma_n.is_finite()) {
+            return bad(format!("confining stress σn must be compressive (< 0), got {}", self.sigma_n));
+        }
+        if !(self.k0 > 0.0 && self.k0.is_finite()) {
+            return bad(format!("K0 must be > 0, got {}", self.k0));
+        }
+        if !(self.damping >= 0.0 && self.damping.is_finite()) {
+            return bad(format!("damping must be ≥ 0, got {}", self.damping));
+        }
+        if self.max_cycles == 0 {
+            return bad("max_cycles must be > 0".into());
+        }
+        for t in self.types(self.mu) {
+            t.validate().map_err(SampleError::Invalid)?;
+        }
+        Ok(())
+    }
+
+    /// One disc type per size row, with friction `mu`.
+    pub fn types(&self, mu: f64) -> Vec<DiscType> {
+        self.sizes
+            .iter()
+            .map(|&(r, _)| DiscType {
+                radius: r,
+                density: self.density,
+                stiffness: Stiffness::KnR(self.kn_r),
+                ks_over_kn: self.ks_over_kn,
+                mu,
+                cohesion: 0.0,
+            })
+            .collect()
+    }
+}
+
+/// What the preparation produced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleReport {
+    /// Void ratio e0 and coordination number γ0 of the prepared sample.
+    pub e0: f64,
+    pub gamma0: f64,
+    /// Solid fraction after geometric pre-compaction (discs' area over the hull's).
+    pub solid_fraction_geometric: f64,
+    /// Cycles of each compaction stage.
+    pub stage_cycles: Vec<u64>,
+    /// The final measurement.
+    pub final_state: Measurement,
+}
+
+/// A prepared sample: the world (friction = the spec's μ) and its apparatus.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Sample {
+    pub world: World,
+    pub apparatus: Apparatus,
+    pub report: SampleReport,
+}
+
+/// Spatial hash of disc centres with square cells.
+struct Grid {
+    cell: f64,
+    map: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl Grid {
+    fn new(cell: f64) -> Self {
+        Grid { cell, map: HashMap::new() }
+    }
+    fn key(&self, p: [f64; 2]) -> (i64, i64) {
+        ((p[0] / self.cell).floor() as i64, (p[1] / self.cell).floor() as i64)
+    }
+    fn insert(&mut self, k: usize, p: [f64; 2]) {
+        let key = self.key(p);
+        self.map.entry(key).or_default().push(k);
+    }
+    fn remove(&mut self, k: usize, p: [f64; 2]) {
+        let key = self.key(p);
+        if let Some(v) = self.map.get_mut(&key) {
+            v.retain(|&x| x != k);
+        }
+    }
+    /// Discs in the cells within `reach` of p (visited in a fixed order).
+    fn near(&self, p: [f64; 2], reach: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let n = (reach / self.cell).ceil() as i64;
+        let (cx, cy) = self.key(p);
+        for dy in -n..=n {
+            for dx in -n..=n {
+                if let Some(v) = self.map.get(&(cx + dx, cy + dy)) {
+                    out.extend_from_slice(v);
+                }
+            }
+        }
+    }
+}
+
+/// Steps 1 and 2: placement and geometric pre-compaction. Returns centres and type indices.
+pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError> {
+    spec.validate()?;
+    let mut rng = Pcg64::seed_from_u64(spec.seed);
+    let mut ty: Vec<u32> = Vec::new();
+    for (t, &(_, c)) in spec.sizes.iter().enumerate() {
+        ty.extend(std::iter::repeat_n(t as u32, c));
+    }
+    // Random order (Fisher–Yates).
+    for i in (1..ty.len()).rev() {
+        let j = rng.random_range(0..=i);
+        ty.swap(i, j);
+    }
+    let radius = |t: u32| spec.sizes[t as usize].0;
+    let rmax = spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
+    let solid: f64 = ty.iter().map(|&t| std::f64::consts::PI * radius(t).powi(2)).sum();
+    // Generation circle: 25% solid on average over its area.
+    let mut rg = (solid / (0.25 * std::f64::consts::PI)).sqrt();
+    let mut grid = Grid::new(2.0 * rmax);
+    let mut pos: Vec<[f64; 2]> = Vec::with_capacity(ty.len());
+    let mut near = Vec::new();
+    let fits = |p: [f64; 2], r: f64, pos: &[[f64; 2]], grid: &Grid, near: &mut Vec<usize>| {
+        grid.near(p, r + rmax, near);
+        near.iter().all(|&j| {
+            let q = pos[j];
+            let rr = r + radius(ty[j]);
+            (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) >= rr * rr
+        })
+    };
+    for k in 0..ty.len() {
+        let r = radius(ty[k]);
+        let mut placed = false;
+        for _ in 0..200 {
+            for _ in 0..1000 {
+                let th = rng.random_range(0.0..std::f64::consts::TAU);
+                let rho = rng.random_range(0.0..rg);
+                let p = [rho * th.cos(), rho * th.sin()];
+                if fits(p, r, &pos, &grid, &mut near) {
+                    pos.push(p);
+                    grid.insert(k, p);
+                    placed = true;
+                    break;
+                }
+            }
+            if placed {
+                break;
+            }
+            rg *= 1.05;
+        }
+        if !placed {
+            return Err(SampleError::Invalid(format!("could not place disc {k} of radius {r}")));
+        }
+    }
+    precompact(&mut pos, &ty, spec, rmax);
+    Ok((pos, ty))
+}
+
+/// Geometric pre-compaction toward the origin, nearest first, never overlapping.
+fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
+    let radius = |k: usize| spec.sizes[ty[k] as usize].0;
+    let n = pos.len();
+    let mut grid = Grid::new(2.0 * rmax);
+    for (k, &p) in pos.iter().enumerate() {
+        grid.insert(k, p);
+    }
+    let mut near = Vec::new();
+    // Free travel of disc k from p along unit d, up to `max`; with the first disc hit.
+    let travel = |k: usize, p: [f64; 2], d: [f64; 2], max: f64, pos: &[[f64; 2]], grid: &Grid, near: &mut Vec<usize>| {
+        let rk = radius(k);
+        grid.near(p, max + rk + rmax, near);
+        let mut best = (max, None);
+        for &j in near.iter() {
+            if j == k {
+                continue;
+            }
+            let q = pos[j];
+            let rr = rk + radius(j);
+            let m = [p[0] - q[0], p[1] - q[1]];
+            let b = m[0] * d[0] + m[1] * d[1];
+            let c = m[0] * m[0] + m[1] * m[1] - rr * rr;
+            if b >= 0.0 {
+                continue; // moving away from j
+            }
+            let disc = b * b - c;
+            if disc < 0.0 {
+                continue;
+            }
+            let t = (-b - disc.sqrt()).max(0.0);
+            if t < best.0 {
+                best = (t, Some(j));
+            }
+        }
+        best
+    };
+    let mut order: Vec<usize> = (0..n).collect();
+    let mean_r = (0..n).map(radius).sum::<f64>() / n as f64;
+    for _pass in 0..400 {
+        order.sort_by(|&a, &b| {
+            let (pa, pb) = (pos[a], pos[b]);
+            (pa[0] * pa[0] + pa[1] * pa[1]).total_cmp(&(pb[0] * pb[0] + pb[1] * pb[1])).then(a.cmp(&b))
+        });
+        let mut moved = 0.0;
+        for &k in &order {
+            let p = pos[k];
+            let dist = p[0].hypot(p[1]);
+            if dist < 1e-9 {
+                continue;
+            }
+            let rk = radius(k);
+            let step = (0.2 * rk).min(dist);
+            let gap = 1e-6 * rk;
+            let d = [-p[0] / dist, -p[1] / dist];
+            let (t, hit) = travel(k, p, d, step, pos, &grid, &mut near);
+            let mut q = p;
+            if t > gap {
+                q = [p[0] + (t - gap) * d[0], p[1] + (t - gap) * d[1]];
+            } else if let Some(j) = hit {
+                // Slide along the blocker's tangent, on the side that approaches the centre.
+                let o = pos[j];
+                let (nx, ny) = (p[0] - o[0], p[1] - o[1]);
+                let nl = nx.hypot(ny);
+                let mut tang = [-ny / nl, nx / nl];
+                let mut dot = tang[0] * d[0] + tang[1] * d[1];
+                if dot < 0.0 {
+                    tang = [-tang[0], -tang[1]];
+                    dot = -dot;
+                }
+                if dot > 0.2 {
+                    let (t2, _) = travel(k, p, tang, 0.5 * step, pos, &grid, &mut near);
+                    if t2 > gap {
+                        let c = [p[0] + (t2 - gap) * tang[0], p[1] + (t2 - gap) * tang[1]];
+                        // The chord leaves j's contact circle; push back onto it if needed.
+                        let (cx, cy) = (c[0] - o[0], c[1] - o[1]);
+                        let cl = cx.hypot(cy);
+                        let rr = rk + radius(j) + gap;
+                        let c = if cl < rr { [o[0] + cx / cl * rr, o[1] + cy / cl * rr] } else { c };
+                        if c[0].hypot(c[1]) < dist && no_overlap(k, c, pos, &grid, &mut near, &radius, rmax) {
+                            q = c;
+                        }
+                    }
+                }
+            }
+            if q != p {
+                moved += (q[0] - p[0]).hypot(q[1] - p[1]);
+                grid.remove(k, p);
+                pos[k] = q;
+                grid.insert(k, q);
+            }
+        }
+        if moved < 1e-3 * mean_r * n as f64 {
+            break;
+        }
+    }
+}
+
+fn no_overlap(
+    k: usize,
+    p: [f64; 2],
+    pos: &[[f64; 2]],
+    grid: &Grid,
+    near: &mut Vec<usize>,
+    radius: &impl Fn(usize) -> f64,
+    rmax: f64,
+) -> bool {
+    let rk = radius(k);
+    grid.near(p, rk + rmax, near);
+    near.iter().all(|&j| {
+        j == k || {
+            let rr = rk + radius(j);
+            (p[0] - pos[j][0]).powi(2) + (p[1] - pos[j][1]).powi(2) >= rr * rr
+        }
+    })
+}
+
+/// The compaction stages (step 3) for a world with time step `dt`.
+pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
+    let sn = spec.sigma_n;
+    let gain = suggested_gain(sn, spec.kn_r, dt);
+    let motion = BoundaryMotion::Responsive;
+    let approach = -5e-6 / dt;
+    let s11 = 2.0 * sn / (1.0 + spec.k0);
+    let s22 = spec.k0 * s11;
+    let stage = |name: &str, control: Control, until: Vec<EndCondition>, mu: f64| Stage {
+        name: name.into(),
+        control,
+        until,
+        max_cycles: spec.max_cycles,
+        extract_every: 0,
+        relax: None,
+        mu: Some(mu),
+        dynamic: None,
+    };
+    vec![
+        stage(
+            "compaction mode 1 (μ = 0)",
+            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, motion },
+            vec![EndCondition::MeanStressMagnitude(0.05 * sn)],
+            0.0,
+        ),
+        stage(
+            "hydrostatic servo (μ = 0)",
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain, motion },
+            vec![EndCondition::Equilibrium { tol: 0.01, unbalanced: 2e-2 }],
+            0.0,
+        ),
+        stage(
+            "equilibrium with friction",
+            Control {
+                rate: [[0.0; 2]; 2],
+                servos: vec![
+                    Servo::ramp(Component::S11, s11, 2000),
+                    Servo::ramp(Component::S22, s22, 2000),
+                    Servo::hold(Component::S12, 0.0),
+                ],
+                gain,
+                motion,
+            },
+            vec![EndCondition::Equilibrium { tol: 0.005, unbalanced: 5e-3 }],
+            spec.mu,
+        ),
+    ]
+}
+
+/// Make a dense sample (steps 1–3). Fails if a compaction stage hits its cycle limit.
+pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
+    let (pos, ty) = place(spec)?;
+    let mut w = World::new(spec.types(0.0), Domain::Open)?;
+    // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
+    let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
+    let mut perm: Vec<usize> = (0..pos.len()).collect();
+    perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
+    for &k in &perm {
+        w.add_disc(pos[k][0], pos[k][1], ty[k]);
+    }
+    w.set_time_step_fraction(spec.time_step_fraction)?;
+    let (crit, _) = w.critical_time_step();
+    w.params.alpha = spec.damping * 2.0 / crit;
+    w.invalidate();
+    let mut app = Apparatus::new(&mut w);
+    let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
+    app.refresh(&mut w);
+    let stages = compaction_stages(spec, w.params.dt);
+    let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+    let mut run = TestRun::new(w, app, stages, vec![])?;
+    let mut stage_cycles = Vec::new();
+    let mut last = None;
+    loop {
+        match run.advance(u64::MAX)? {
+            Event::Extract(m) => last = Some(*m),
+            Event::StageDone { stage, reason } => {
+                stage_cycles.push(run.stage_cycles);
+                if reason == crate::test::EndReason::CycleLimit {
+                    let m = last.as_ref();
+                    return Err(SampleError::NotConverged {
+                        stage: names[stage].clone(),
+                        cycles: spec.max_cycles,
+                        what: m.map_or(String::new(), |m| {
+                            format!(
+                                "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
+                                m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
+                            )
+                        }),
+                    });
+                }
+            }
+            Event::Finished(_) => break,
+            Event::Progress => {}
+        }
+    }
+    let final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+    let TestRun { world, apparatus, .. } = run;
+    let p = packing(&world, &apparatus.boundary);
+    Ok(Sample {
+        report: SampleReport {
+            e0: p.void_ratio,
+            gamma0: p.gamma,
+            solid_fraction_geometric,
+            stage_cycles,
+            final_state,
+        },
+        world,
+        apparatus,
+    })
+}

@@ -1,0 +1,368 @@
+//! A numerical test as a resumable state machine: a prepared sample, a list of stages
+//! ([`crate::stage`]), and extracts of measurements ([`crate::apparatus_measure`]).
+//!
+//! [`TestRun::advance`] runs at most a given number of cycles and returns at the first event
+//! (an extract, a stage's end, the test's end). All state — the world, the apparatus, the
+//! stage index, pending events, a relaxation in progress — is in the serde-serialisable
+//! `TestRun`, and nothing depends on how the cycles are split between calls, so a run that is
+//! serialised between calls and restored continues bit-identically.
+//!
+//! Stage cadence: the apparatus updates its control (hull, strain increment, stress, servo
+//! rate) every `apparatus.update_every` cycles of a stage; end conditions are checked then
+//! (steady state at extracts). Stresses tension positive; rates per unit time.
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::apparatus_measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
+use crate::control::{ActiveControl, Apparatus};
+use crate::health::DemError;
+use crate::stage::{EndCondition, OnDynamic, Stage};
+use crate::world::World;
+
+#[derive(Debug, Clone, Error, PartialEq)]
+pub enum TestError {
+    #[error(transparent)]
+    Dem(#[from] DemError),
+    #[error(
+        "cycle {cycle}, stage {stage}: the sample became dynamic (out-of-balance ratio {ratio:.3e} above {limit:.3e})"
+    )]
+    Dynamic { cycle: u64, stage: usize, ratio: f64, limit: f64 },
+}
+
+/// Why a stage ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum EndReason {
+    /// End condition number k of the stage's `until` list was met.
+    Condition(usize),
+    /// The stage's `max_cycles` ran out first.
+    CycleLimit,
+    /// The sample became dynamic (with [`OnDynamic::Stop`]).
+    Dynamic,
+}
+
+/// Why the test finished.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum FinishReason {
+    Completed,
+    /// Stopped in stage `stage` because it became dynamic.
+    Dynamic { stage: usize },
+}
+
+/// What [`TestRun::advance`] reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Event {
+    /// The cycle budget of the call ran out.
+    Progress,
+    /// A data extract.
+    Extract(Box<Measurement>),
+    /// Stage `stage` ended.
+    StageDone { stage: usize, reason: EndReason },
+    /// The test is over (returned again by every later call).
+    Finished(FinishReason),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+enum Phase {
+    Running,
+    /// Relaxing before an extract; `end` is the stage's end reason if the stage ends after it.
+    Relaxing { cycles: u64, end: Option<EndReason> },
+}
+
+/// Per-extract quantities kept for the steady-state rule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Summary {
+    gamma: f64,
+    void_ratio: f64,
+    a: f64,
+    sin_phi: f64,
+}
+
+/// A running test.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TestRun {
+    pub world: World,
+    pub apparatus: Apparatus,
+    pub stages: Vec<Stage>,
+    /// Sub-assembly circles measured at every extract.
+    pub subs: Vec<Circle>,
+    /// Index of the current stage (== stages.len() when finished).
+    pub stage: usize,
+    /// Cycles run in the current stage (relaxation cycles not counted).
+    pub stage_cycles: u64,
+    active: Option<ActiveControl>,
+    stage_strain0: Tensor,
+    phase: Phase,
+    pending: VecDeque<Event>,
+    history: Vec<Summary>,
+    /// Global damping α outside relaxation.
+    base_alpha: f64,
+    finished: Option<FinishReason>,
+    /// Derived world data are current (false after deserialisation).
+    #[serde(skip)]
+    ready: bool,
+}
+
+impl TestRun {
+    /// A test of `stages` on a prepared sample; strain is measured from now.
+    pub fn new(mut world: World, mut apparatus: Apparatus, stages: Vec<Stage>, subs: Vec<Circle>) -> Result<Self, DemError> {
+        if stages.is_empty() {
+            return Err(DemError::InvalidSetting("a test needs at least one stage".into()));
+        }
+        for s in &stages {
+            s.validate()?;
+        }
+        for c in &subs {
+            if !(c.radius > 0.0 && c.radius.is_finite()) {
+                return Err(DemError::InvalidSetting(format!("sub-assembly radius must be > 0, got {}", c.radius)));
+            }
+        }
+        world.invalidate();
+        apparatus.refresh(&mut world);
+        apparatus.gauge = crate::apparatus_measure::StrainGauge::new(&world, &apparatus.boundary);
+        let base_alpha = world.params.alpha;
+        Ok(TestRun {
+            world,
+            apparatus,
+            stages,
+            subs,
+            stage: 0,
+            stage_cycles: 0,
+            active: None,
+            stage_strain0: [[0.0; 2]; 2],
+            phase: Phase::Running,
+            pending: VecDeque::new(),
+            history: Vec::new(),
+            base_alpha,
+            finished: None,
+            ready: true,
+        })
+    }
+
+    /// The test has finished.
+    pub fn finished(&self) -> Option<FinishReason> {
+        self.finished
+    }
+
+    /// Total cycles so far.
+    pub fn cycle(&self) -> u64 {
+        self.world.cycle
+    }
+
+    /// Measure now (refreshes the boundary).
+    pub fn measure_now(&mut self) -> Measurement {
+        self.apparatus.refresh(&mut self.world);
+        let mut m = measure(&self.world, &self.apparatus.boundary, &self.apparatus.gauge, &self.subs);
+        m.stage = self.stage.min(self.stages.len().saturating_sub(1));
+        m.applied_rate = self.apparatus.rate;
+        m
+    }
+
+    fn begin_stage(&mut self) {
+        let st = &self.stages[self.stage];
+        if let Some(mu) = st.mu {
+            for t in &mut self.world.types {
+                t.mu = mu;
+            }
+            self.world.invalidate();
+        }
+        let control = st.control.clone();
+        self.apparatus.set_motion(&mut self.world, control.motion);
+        self.apparatus.refresh(&mut self.world);
+        let a = ActiveControl::begin(control, 0, &self.apparatus.stress);
+        self.apparatus.rate = a.rate(&self.apparatus.stress, 0);
+        self.active = Some(a);
+        self.stage_cycles = 0;
+        self.stage_strain0 = self.apparatus.gauge.eps;
+        self.history.clear();
+    }
+
+    /// Run at most `max_cycles` cycles, returning at the first event.
+    pub fn advance(&mut self, max_cycles: u64) -> Result<Event, TestError> {
+        if !self.ready {
+            self.world.invalidate();
+            self.ready = true;
+        }
+        if let Some(e) = self.pending.pop_front() {
+            return Ok(e);
+        }
+        if let Some(r) = self.finished {
+            return Ok(Event::Finished(r));
+        }
+        let mut done = 0u64;
+        loop {
+            if self.active.is_none() {
+                self.begin_stage();
+            }
+            if done >= max_cycles {
+                return Ok(Event::Progress);
+            }
+            match self.phase {
+                Phase::Running => self.run_cycle()?,
+                Phase::Relaxing { cycles, end } => self.relax_cycle(cycles, end)?,
+            }
+            done += 1;
+            if let Some(e) = self.pending.pop_front() {
+                return Ok(e);
+            }
+        }
+    }
+
+    /// Run until the test finishes, handing every event to `sink`.
+    pub fn run_to_end(&mut self, mut sink: impl FnMut(&Event)) -> Result<FinishReason, TestError> {
+        loop {
+            let e = self.advance(u64::MAX)?;
+            sink(&e);
+            if let Event::Finished(r) = e {
+                return Ok(r);
+            }
+        }
+    }
+
+    fn run_cycle(&mut self) -> Result<(), TestError> {
+        self.apparatus.cycle(&mut self.world)?;
+        self.stage_cycles += 1;
+        let sc = self.stage_cycles;
+        let st = &self.stages[self.stage];
+        let mut end: Option<EndReason> = None;
+        if sc % self.apparatus.update_every == 0 {
+            self.apparatus.refresh(&mut self.world);
+            let active = self.active.as_ref().expect("stage begun");
+            let stress = self.apparatus.stress;
+            self.apparatus.rate = active.rate(&stress, sc);
+            if let Some(rule) = st.dynamic {
+                let b = balance(&self.world, &self.apparatus.boundary);
+                if b.ratio > rule.ratio {
+                    match rule.action {
+                        OnDynamic::Fail => {
+                            return Err(TestError::Dynamic {
+                                cycle: self.world.cycle,
+                                stage: self.stage,
+                                ratio: b.ratio,
+                                limit: rule.ratio,
+                            });
+                        }
+                        OnDynamic::Stop => end = Some(EndReason::Dynamic),
+                    }
+                }
+            }
+            if end.is_none() {
+                end = self.check_end(sc).map(EndReason::Condition);
+            }
+        } else if let Some(k) = st.until.iter().position(|u| matches!(u, EndCondition::Cycles(n) if sc >= *n)) {
+            end = Some(EndReason::Condition(k));
+        }
+        if end.is_none() && sc >= st.max_cycles {
+            end = Some(EndReason::CycleLimit);
+        }
+        let extract_due = st.extract_every > 0 && sc % st.extract_every == 0;
+        if end.is_some() || extract_due {
+            self.request_extract(end);
+        }
+        Ok(())
+    }
+
+    fn check_end(&self, sc: u64) -> Option<usize> {
+        let st = &self.stages[self.stage];
+        let active = self.active.as_ref()?;
+        let stress = &self.apparatus.stress;
+        let eps = &self.apparatus.gauge.eps;
+        st.until.iter().position(|u| match *u {
+            EndCondition::Cycles(n) => sc >= n,
+            EndCondition::DeviatoricStrain(e) => strain_invariants(eps).eps_t >= e,
+            EndCondition::StageDeviatoricStrain(e) => {
+                let d = [
+                    [eps[0][0] - self.stage_strain0[0][0], eps[0][1] - self.stage_strain0[0][1]],
+                    [eps[1][0] - self.stage_strain0[1][0], eps[1][1] - self.stage_strain0[1][1]],
+                ];
+                strain_invariants(&d).eps_t >= e
+            }
+            EndCondition::MeanStressMagnitude(s) => (0.5 * (stress[0][0] + stress[1][1])).abs() >= s.abs(),
+            EndCondition::StressReached { tol } => active.ramps_done(sc) && active.final_error(stress) < tol,
+            EndCondition::Equilibrium { tol, unbalanced } => {
+                active.ramps_done(sc)
+                    && active.final_error(stress) < tol
+                    && balance(&self.world, &self.apparatus.boundary).ratio < unbalanced
+            }
+            EndCondition::SteadyState(_) => false,
+        })
+    }
+
+    fn request_extract(&mut self, end: Option<EndReason>) {
+        if self.stages[self.stage].relax.is_some() {
+            self.apparatus.set_frozen(&mut self.world, true);
+            let f = self.stages[self.stage].relax.map_or(1.0, |r| r.damping_factor);
+            self.world.params.alpha = self.base_alpha * f;
+            self.world.invalidate();
+            self.phase = Phase::Relaxing { cycles: 0, end };
+        } else {
+            self.extract(end);
+        }
+    }
+
+    fn relax_cycle(&mut self, cycles: u64, end: Option<EndReason>) -> Result<(), TestError> {
+        self.apparatus.cycle(&mut self.world)?;
+        let cycles = cycles + 1;
+        let r = self.stages[self.stage].relax.unwrap_or_default();
+        let done = cycles >= r.max_cycles
+            || (cycles % self.apparatus.update_every == 0
+                && balance(&self.world, &self.apparatus.boundary).ratio < r.tol);
+        if done {
+            self.world.params.alpha = self.base_alpha;
+            self.world.invalidate();
+            self.apparatus.set_frozen(&mut self.world, false);
+            self.phase = Phase::Running;
+            self.extract(end);
+        } else {
+            self.phase = Phase::Relaxing { cycles, end };
+        }
+        Ok(())
+    }
+
+    fn extract(&mut self, mut end: Option<EndReason>) {
+        let m = self.measure_now();
+        let st = &self.stages[self.stage];
+        let sin_phi = if m.stress_inv.sigma_n != 0.0 { m.stress_inv.sigma_t / m.stress_inv.sigma_n.abs() } else { 0.0 };
+        self.history.push(Summary { gamma: m.packing.gamma, void_ratio: m.packing.void_ratio, a: m.a, sin_phi });
+        if end.is_none() {
+            for (k, u) in st.until.iter().enumerate() {
+                if let EndCondition::SteadyState(rule) = u
+                    && self.history.len() >= rule.window
+                {
+                    let w = &self.history[self.history.len() - rule.window..];
+                    let range = |f: fn(&Summary) -> f64| {
+                        let (lo, hi) = w.iter().map(f).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+                        hi - lo
+                    };
+                    if range(|s| s.gamma) < rule.gamma_tol
+                        && range(|s| s.void_ratio) < rule.void_tol
+                        && range(|s| s.a) < rule.a_tol
+                        && range(|s| s.sin_phi) < rule.sin_phi_tol
+                    {
+                        end = Some(EndReason::Condition(k));
+                        break;
+                    }
+                }
+            }
+        }
+        self.pending.push_back(Event::Extract(Box::new(m)));
+        if let Some(reason) = end {
+            self.pending.push_back(Event::StageDone { stage: self.stage, reason });
+            self.active = None;
+            if reason == EndReason::Dynamic {
+                let r = FinishReason::Dynamic { stage: self.stage };
+                self.stage = self.stages.len();
+                self.finished = Some(r);
+                self.pending.push_back(Event::Finished(r));
+            } else if self.stage + 1 >= self.stages.len() {
+                self.stage = self.stages.len();
+                self.finished = Some(FinishReason::Completed);
+                self.pending.push_back(Event::Finished(FinishReason::Completed));
+            } else {
+                self.stage += 1;
+            }
+        }
+    }
+}
