@@ -219,19 +219,17 @@ impl World {
     pub fn step(&mut self) -> Result<(), DemError> {
         self.prepare();
         let law = LawParams { dt: self.params.dt, beta: self.params.beta };
-        let damp = law.beta > 0.0;
-        let fric = self.pairs.any_friction;
-        match (damp, fric) {
-            (false, false) => self.forces::<false, false>(law),
-            (false, true) => self.forces::<false, true>(law),
-            (true, false) => self.forces::<true, false>(law),
-            (true, true) => self.forces::<true, true>(law),
-        }
-        let g = self.params.gravity;
-        let (sum_v2, max_v2) = if g == [0.0, 0.0] {
-            self.integrate::<false>()
-        } else {
-            self.integrate::<true>()
+        let (damp, fric) = (law.beta > 0.0, self.pairs.any_friction);
+        let grav = self.params.gravity != [0.0, 0.0];
+        let (sum_v2, max_v2) = match (damp, fric, grav) {
+            (false, false, false) => self.cycle_with::<false, false, false>(law),
+            (false, true, false) => self.cycle_with::<false, true, false>(law),
+            (true, false, false) => self.cycle_with::<true, false, false>(law),
+            (true, true, false) => self.cycle_with::<true, true, false>(law),
+            (false, false, true) => self.cycle_with::<false, false, true>(law),
+            (false, true, true) => self.cycle_with::<false, true, true>(law),
+            (true, false, true) => self.cycle_with::<true, false, true>(law),
+            (true, true, true) => self.cycle_with::<true, true, true>(law),
         };
         self.cycle += 1;
         let max_speed = max_v2.sqrt();
@@ -248,105 +246,77 @@ impl World {
         Ok(())
     }
 
-    /// Contact forces into `discs.force` (moment = r Σ Fs, (4.6)).
-    fn forces<const DAMP: bool, const FRIC: bool>(&mut self, law: LawParams) {
+    /// Contact forces (moment = r Σ Fs, (4.6)) then (4.14)/(4.3); returns (Σ|v|², max |v|²)
+    /// reduced over fixed disc chunks.
+    ///
+    /// Sequential: each pair's force is scattered into its two discs as it is computed.
+    /// Parallel: pair forces in parallel chunks, then each disc chunk gathers its pairs (in
+    /// increasing pair order, as the scatter adds them) and integrates, in one pass.
+    fn cycle_with<const DAMP: bool, const FRIC: bool, const GRAV: bool>(
+        &mut self,
+        law: LawParams,
+    ) -> (f64, f64) {
         let parallel = self.use_parallel();
-        let kin = &self.discs.kin;
-        let pairs = &mut self.pairs;
-        let force = &mut self.discs.force;
-        if !parallel {
-            force.iter_mut().for_each(|f| *f = [0.0; 3]);
-            force_range::<DAMP, FRIC>(
-                &pairs.consts,
-                &mut pairs.fs,
-                &mut pairs.out,
-                kin,
-                law,
-                |_, i, j, f| {
-                    let (ri, rj) = (kin[i].r, kin[j].r);
-                    let a = &mut force[i];
-                    a[0] += f.fx;
-                    a[1] += f.fy;
-                    a[2] += f.ft * ri;
-                    let b = &mut force[j];
-                    b[0] -= f.fx;
-                    b[1] -= f.fy;
-                    b[2] += f.ft * rj;
-                },
-            );
-            return;
-        }
-        pairs
-            .consts
-            .par_chunks(PAIR_CHUNK)
-            .zip(pairs.fs.par_chunks_mut(PAIR_CHUNK))
-            .zip(pairs.out.par_chunks_mut(PAIR_CHUNK))
-            .for_each(|((c, fs), out)| {
-                force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, _, _, _| {});
-            });
-        let (out, adj, start) = (&pairs.out, &pairs.adj, &pairs.adj_start);
-        force.par_chunks_mut(DISC_CHUNK).enumerate().for_each(|(ci, chunk)| {
-            for (o, f) in chunk.iter_mut().enumerate() {
-                let k = ci * DISC_CHUNK + o;
-                let r = kin[k].r;
-                let mut s = [0.0f64; 3];
-                for &e in &adj[start[k] as usize..start[k + 1] as usize] {
-                    let pf: &PairForce = &out[(e >> 1) as usize];
-                    if e & 1 == 0 {
-                        s[0] += pf.fx;
-                        s[1] += pf.fy;
-                    } else {
-                        s[0] -= pf.fx;
-                        s[1] -= pf.fy;
-                    }
-                    s[2] += pf.ft * r;
-                }
-                *f = s;
-            }
-        });
-    }
-
-    /// (4.14) and (4.3) for every disc; returns (Σ|v|², max |v|²) over fixed chunks.
-    fn integrate<const GRAV: bool>(&mut self) -> (f64, f64) {
-        let dt = self.params.dt;
-        let g = self.params.gravity;
-        let parallel = self.use_parallel();
+        let (dt, g) = (self.params.dt, self.params.gravity);
         let d = &mut self.discs;
-        let chunk = |kin: &mut [Kin], rot: &mut [f64], force: &[[f64; 3]], integ: &[[f64; 4]]| {
-            let (mut sum, mut max) = (0.0f64, 0.0f64);
-            for (((k, th), f), c) in kin.iter_mut().zip(rot.iter_mut()).zip(force).zip(integ) {
-                let [c1, am, ai, ag] = *c;
-                k.vx = k.vx * c1 + f[0] * am;
-                k.vy = k.vy * c1 + f[1] * am;
-                if GRAV {
-                    k.vx += g[0] * ag;
-                    k.vy += g[1] * ag;
-                }
-                k.w = k.w * c1 + f[2] * ai;
-                k.x += k.vx * dt;
-                k.y += k.vy * dt;
-                *th += k.w * dt;
-                let v2 = k.vx * k.vx + k.vy * k.vy;
-                sum += v2 + k.w * k.w * k.r * k.r;
-                max = max.max(v2);
-            }
-            (sum, max)
-        };
-        let parts: Vec<(f64, f64)> = if parallel {
-            d.kin
-                .par_chunks_mut(DISC_CHUNK)
-                .zip(d.rot.par_chunks_mut(DISC_CHUNK))
-                .zip(d.force.par_chunks(DISC_CHUNK))
-                .zip(d.integ.par_chunks(DISC_CHUNK))
-                .map(|(((k, r), f), c)| chunk(k, r, f, c))
-                .collect()
-        } else {
+        let pairs = &mut self.pairs;
+        let parts: Vec<(f64, f64)> = if !parallel {
+            let kin = &d.kin;
+            let force = &mut d.force;
+            force.iter_mut().for_each(|f| *f = [0.0; 3]);
+            force_range::<DAMP, FRIC>(&pairs.consts, &mut pairs.fs, &mut pairs.out, kin, law, |_, i, j, f| {
+                let (ri, rj) = (kin[i].r, kin[j].r);
+                let a = &mut force[i];
+                a[0] += f.fx;
+                a[1] += f.fy;
+                a[2] += f.ft * ri;
+                let b = &mut force[j];
+                b[0] -= f.fx;
+                b[1] -= f.fy;
+                b[2] += f.ft * rj;
+            });
             d.kin
                 .chunks_mut(DISC_CHUNK)
                 .zip(d.rot.chunks_mut(DISC_CHUNK))
                 .zip(d.force.chunks(DISC_CHUNK))
                 .zip(d.integ.chunks(DISC_CHUNK))
-                .map(|(((k, r), f), c)| chunk(k, r, f, c))
+                .map(|(((k, r), f), c)| integrate_chunk::<GRAV>(k, r, f, c, dt, g))
+                .collect()
+        } else {
+            let kin = &d.kin;
+            pairs
+                .consts
+                .par_chunks(PAIR_CHUNK)
+                .zip(pairs.fs.par_chunks_mut(PAIR_CHUNK))
+                .zip(pairs.out.par_chunks_mut(PAIR_CHUNK))
+                .for_each(|((c, fs), out)| force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, _, _, _| {}));
+            let (out, adj, start) = (&pairs.out, &pairs.adj, &pairs.adj_start);
+            d.kin
+                .par_chunks_mut(DISC_CHUNK)
+                .zip(d.rot.par_chunks_mut(DISC_CHUNK))
+                .zip(d.force.par_chunks_mut(DISC_CHUNK))
+                .zip(d.integ.par_chunks(DISC_CHUNK))
+                .enumerate()
+                .map(|(ci, (((k, r), f), c))| {
+                    for (o, fk) in f.iter_mut().enumerate() {
+                        let disc = ci * DISC_CHUNK + o;
+                        let rk = k[o].r;
+                        let mut s = [0.0f64; 3];
+                        for &e in &adj[start[disc] as usize..start[disc + 1] as usize] {
+                            let pf: &PairForce = &out[(e >> 1) as usize];
+                            if e & 1 == 0 {
+                                s[0] += pf.fx;
+                                s[1] += pf.fy;
+                            } else {
+                                s[0] -= pf.fx;
+                                s[1] -= pf.fy;
+                            }
+                            s[2] += pf.ft * rk;
+                        }
+                        *fk = s;
+                    }
+                    integrate_chunk::<GRAV>(k, r, f, c, dt, g)
+                })
                 .collect()
         };
         parts.iter().fold((0.0, 0.0), |(s, m), &(ps, pm)| (s + ps, m.max(pm)))
@@ -477,6 +447,40 @@ impl World {
 
 fn stale_after_load() -> bool {
     true
+}
+
+/// (4.14) and (4.3) for one chunk of discs; returns (Σ|v|² + (ωr)², max |v|²).
+#[inline(always)]
+fn integrate_chunk<const GRAV: bool>(
+    kin: &mut [Kin],
+    rot: &mut [f64],
+    force: &[[f64; 3]],
+    integ: &[[f64; 4]],
+    dt: f64,
+    g: [f64; 2],
+) -> (f64, f64) {
+    let (mut sum, mut max) = (0.0f64, 0.0f64);
+    for (((k, th), f), c) in kin.iter_mut().zip(rot.iter_mut()).zip(force).zip(integ) {
+        let [c1, am, ai, ag] = *c;
+        // Work in registers: reading back just-stored fields stalls store forwarding.
+        let mut vx = k.vx * c1 + f[0] * am;
+        let mut vy = k.vy * c1 + f[1] * am;
+        if GRAV {
+            vx += g[0] * ag;
+            vy += g[1] * ag;
+        }
+        let w = k.w * c1 + f[2] * ai;
+        k.vx = vx;
+        k.vy = vy;
+        k.w = w;
+        k.x += vx * dt;
+        k.y += vy * dt;
+        *th += w * dt;
+        let v2 = vx * vx + vy * vy;
+        sum += v2 + w * w * k.r * k.r;
+        max = max.max(v2);
+    }
+    (sum, max)
 }
 
 /// A touching pair as seen by measurement code.

@@ -23,6 +23,7 @@ pub mod results;
 pub mod scheduler;
 pub mod spec;
 pub mod store;
+pub mod summary;
 pub mod table;
 
 pub use campaign::{Campaign, CampaignError};
