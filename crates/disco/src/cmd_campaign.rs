@@ -67,7 +67,7 @@ pub fn check(path: &Path, format: Format) -> anyhow::Result<()> {
     let c = Campaign::load(path, None)?;
     print(&c.check_table(), format);
     if format == Format::Table {
-        eprintln!("campaign `{}`: {} jobs", c.name, c.jobs.len());
+        eprintln!("campaign `{}`: {} job{}", c.name, c.jobs.len(), if c.jobs.len() == 1 { "" } else { "s" });
     }
     Ok(())
 }
