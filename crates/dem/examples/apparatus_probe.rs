@@ -15,6 +15,14 @@ fn main() {
     let t = Instant::now();
     let (pos, ty) = place(&spec).unwrap();
     println!("placed {} in {:.3}s", pos.len(), t.elapsed().as_secs_f64());
+    {
+        let rmax_c = pos.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+        for frac in [0.25, 0.5, 0.75, 0.9] {
+            let rc = frac * rmax_c;
+            let a: f64 = pos.iter().zip(&ty).filter(|(p, _)| p[0].hypot(p[1]) < rc).map(|(_, t)| std::f64::consts::PI * spec.sizes[*t as usize].0.powi(2)).sum();
+            println!("  solid fraction within {frac} R ({rc:.1}): {:.3}", a / (std::f64::consts::PI * rc * rc));
+        }
+    }
     let mut w = World::new(spec.types(0.0), Domain::Open).unwrap();
     for (p, t) in pos.iter().zip(&ty) { w.add_disc(p[0], p[1], *t); }
     w.set_time_step_fraction(spec.time_step_fraction).unwrap();
@@ -25,11 +33,11 @@ fn main() {
     println!("geometric solid fraction {:.4} boundary {}", w.discs.solid_area() / app.boundary.area, app.boundary.vertices.len());
     app.refresh(&mut w);
     let stages = compaction_stages(&spec, w.params.dt);
-    let mut stages = stages; for s in &mut stages { s.max_cycles = 30000; }
+    let mut stages = stages; for s in &mut stages { s.max_cycles = 150000; }
     let mut run = TestRun::new(w, app, stages, vec![]).unwrap();
     let t = Instant::now();
     loop {
-        match run.advance(5000) {
+        match run.advance(20000) {
             Ok(Event::Progress) | Ok(Event::Extract(_)) => {
                 let m = run.measure_now();
                 if run.stage >= 1 { diagnose(&run); }

@@ -130,6 +130,24 @@ pub fn boundary_force_stress(w: &World, b: &Boundary) -> Tensor {
     s.map(|row| row.map(|x| x / b.area))
 }
 
+/// The complete contact sum (1/V) Σ_contacts f ⊗ (x_j − x_i) over every contact, boundary
+/// discs' sides and boundary–boundary contacts included (f the force on i). In static
+/// equilibrium this equals the boundary-force stress (2.5) exactly; its difference from
+/// (4.16) is the boundary discs' own share, a boundary-layer term of relative size
+/// ~ (boundary discs × a disc's area)/V ∝ 1/√N.
+pub fn full_contact_stress(w: &World, b: &Boundary) -> Tensor {
+    let mut s = [[0.0; 2]; 2];
+    for c in w.contacts() {
+        let f = [c.force.fx, c.force.fy];
+        for (p, row) in s.iter_mut().enumerate() {
+            for (q, x) in row.iter_mut().enumerate() {
+                *x += f[p] * c.dist * c.n[q];
+            }
+        }
+    }
+    s.map(|row| row.map(|x| x / b.area))
+}
+
 /// Average strain (4.17), accumulated increment by increment from boundary displacements:
 /// for each increment, ε_ij += (1/V) Σ_sides ½(Δx_j^β + Δx_j^(β+1)) e_i^β S^β over the polygon
 /// as it was at the increment's start (the vertex set is frozen for the increment, so a change
@@ -276,10 +294,30 @@ fn collect_vectors(
     out
 }
 
-/// Packing statistics of the whole sample (V = polygon area, all discs counted).
+/// Solid area inside the boundary polygon: interior discs whole, each boundary disc by the
+/// polygon's interior angle at its centre (its sector inside the polygon).
+pub fn solid_inside(w: &World, b: &Boundary) -> f64 {
+    let kin = &w.discs.kin;
+    let n = b.vertices.len();
+    let mut solid: f64 = (0..kin.len())
+        .filter(|&k| !b.is_boundary[k])
+        .map(|k| std::f64::consts::PI * kin[k].r * kin[k].r)
+        .sum();
+    for s in 0..n {
+        let (p, k, q) = (b.vertices[(s + n - 1) % n], b.vertices[s], b.vertices[(s + 1) % n]);
+        let (ax, ay) = (kin[p].x - kin[k].x, kin[p].y - kin[k].y);
+        let (bx, by) = (kin[q].x - kin[k].x, kin[q].y - kin[k].y);
+        let angle = (ax * by - ay * bx).abs().atan2(ax * bx + ay * by);
+        solid += 0.5 * angle * kin[k].r * kin[k].r;
+    }
+    solid
+}
+
+/// Packing statistics of the whole sample: all N discs count for γ; V is the polygon area
+/// and the void ratio uses the solid area inside it ([`solid_inside`]).
 pub fn packing(w: &World, b: &Boundary) -> Packing {
     let v = contact_vectors(w, b);
-    packing_of(&v, w.discs.len(), w.discs.solid_area(), b.area)
+    packing_of(&v, w.discs.len(), solid_inside(w, b), b.area)
 }
 
 /// Second-order contact-normal anisotropy a = |(2/M_V) Σ e^{2iθ}| (3.17–3.18) with its
@@ -428,7 +466,7 @@ pub fn measure(w: &World, b: &Boundary, gauge: &StrainGauge, subs: &[Circle]) ->
         stress,
         stress_inv: stress_invariants(&stress),
         boundary_stress: boundary_force_stress(w, b),
-        packing: packing_of(&v, w.discs.len(), w.discs.solid_area(), b.area),
+        packing: packing_of(&v, w.discs.len(), solid_inside(w, b), b.area),
         a,
         theta_a,
         boundary_discs: b.vertices.len(),

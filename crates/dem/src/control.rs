@@ -32,6 +32,7 @@ use crate::boundary::Boundary;
 use crate::discs::Motion;
 use crate::health::DemError;
 use crate::servo::{Servo, servo_rate};
+
 use crate::world::World;
 
 /// How boundary discs move under the applied strain rate.
@@ -53,6 +54,12 @@ pub struct Control {
     pub servos: Vec<Servo>,
     /// Servo gain g (1/time): the largest servo strain rate, reached at 100% stress error.
     pub gain: f64,
+    /// Integral time of the servo in cycles (0: proportional only, the formula of METHOD §3).
+    /// With responsive boundary discs a proportional servo holds its stress with a steady
+    /// error (each boundary disc yields by F Δt²/m per cycle, which the servo must undo), so
+    /// the stage helpers add integral action: ε̇ = g (e + (1/T) Σ e Δn), clipped to ±g.
+    #[serde(default)]
+    pub integral_cycles: u64,
     pub motion: BoundaryMotion,
 }
 
@@ -94,13 +101,16 @@ pub struct ActiveControl {
     pub start_cycle: u64,
     /// Start value of each servo's ramp.
     pub starts: Vec<f64>,
+    /// Integral of each servo's relative error over cycles (integral action).
+    pub integral: Vec<f64>,
 }
 
 impl ActiveControl {
     /// Begin `control` now, taking unspecified ramp starts from the measured stress.
     pub fn begin(control: Control, cycle: u64, stress: &Tensor) -> Self {
         let starts = control.servos.iter().map(|s| s.start.unwrap_or_else(|| s.component.of(stress))).collect();
-        ActiveControl { control, start_cycle: cycle, starts }
+        let integral = vec![0.0; control.servos.len()];
+        ActiveControl { control, start_cycle: cycle, starts, integral }
     }
 
     /// Current target of servo `k`.
@@ -128,17 +138,48 @@ impl ActiveControl {
         self.control.servos.iter().all(|s| e >= s.ramp_cycles)
     }
 
+    /// Relative errors (σ^b − σ)/norm of every servo, clipped to ±1.
+    fn errors(&self, stress: &Tensor, cycle: u64) -> Vec<f64> {
+        let c = &self.control;
+        let sn = 0.5 * (stress[0][0] + stress[1][1]);
+        let reference = c.normal_reference().unwrap_or(sn.abs());
+        c.servos
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let target = self.target(k, cycle);
+                let norm = if target.abs() > 0.0 { target.abs() } else { reference };
+                servo_rate(1.0, target, s.component.of(stress), norm)
+            })
+            .collect()
+    }
+
+    /// Add `cycles` cycles of the current errors to the integral (integral action only).
+    /// Anti-windup: nothing is integrated while the servo output is saturated (far from the
+    /// target), and the integral term alone never exceeds g.
+    pub fn integrate(&mut self, stress: &Tensor, cycle: u64, cycles: u64) {
+        let ti = self.control.integral_cycles as f64;
+        if ti <= 0.0 {
+            return;
+        }
+        let e = self.errors(stress, cycle);
+        for (i, e) in self.integral.iter_mut().zip(e) {
+            // Clamping anti-windup: integrate only while the output is not saturated.
+            if (e + *i / ti).abs() < 1.0 {
+                *i = (*i + e * cycles as f64).clamp(-ti, ti);
+            }
+        }
+    }
+
     /// The applied strain rate for the measured stress.
     pub fn rate(&self, stress: &Tensor, cycle: u64) -> Tensor {
         let c = &self.control;
         let mut servo = [[0.0; 2]; 2];
-        let sn = 0.5 * (stress[0][0] + stress[1][1]);
-        let reference = c.normal_reference().unwrap_or(sn.abs());
-        for (k, s) in c.servos.iter().enumerate() {
-            let target = self.target(k, cycle);
-            let norm = if target.abs() > 0.0 { target.abs() } else { reference };
-            let e = servo_rate(c.gain, target, s.component.of(stress), norm);
-            s.component.add_rate(&mut servo, e);
+        let ti = c.integral_cycles as f64;
+        for (k, (s, e)) in c.servos.iter().zip(self.errors(stress, cycle)).enumerate() {
+            let i = if ti > 0.0 { self.integral[k] / ti } else { 0.0 };
+            let r = (c.gain * (e + i)).clamp(-c.gain, c.gain);
+            s.component.add_rate(&mut servo, r);
         }
         let mut l = c.rate;
         for i in 0..2 {
@@ -199,9 +240,8 @@ impl Apparatus {
     }
 
     fn apply_motions(&self, w: &mut World) {
-        let held = self.frozen || self.motion == BoundaryMotion::Prescribed;
         for k in 0..w.discs.len() {
-            let want = if held && self.boundary.is_boundary[k] { Motion::Prescribed } else { Motion::Free };
+            let want = if self.boundary.is_boundary[k] { Motion::Prescribed } else { Motion::Free };
             if w.discs.motion[k] != want {
                 w.set_motion(k, want);
                 if want == Motion::Prescribed {
@@ -230,14 +270,35 @@ impl Apparatus {
     }
 
     /// One cycle: boundary velocities from (4.20), then the DEM cycle.
+    ///
+    /// Boundary discs are [`Motion::Prescribed`] in the world, so the velocity set here is the
+    /// one they move with and the one the contact law sees. A responsive boundary disc adds
+    /// its own response to its contact forces, by the update (4.14):
+    /// v = ε̇(x − x_c) + F Δt/(m(1+αΔt/2)), ω ← ω(1−αΔt/2)/(1+αΔt/2) + M Δt/(I(1+αΔt/2)),
+    /// using the forces of the previous cycle (the world computes forces and integrates in one
+    /// pass, so this is the only order that keeps the contact law's velocity equal to the
+    /// disc's actual motion; the one-cycle lag is stable at the mobility k Δt²/m ≤ 4 frac²).
     pub fn cycle(&mut self, w: &mut World) -> Result<(), DemError> {
         let c = self.boundary.centroid;
         let l = if self.frozen { [[0.0; 2]; 2] } else { self.rate };
+        let respond = !self.frozen && self.motion == BoundaryMotion::Responsive;
+        let (dt, alpha) = (w.params.dt, w.params.alpha);
+        let a = 0.5 * alpha * dt;
+        let c1 = (1.0 - a) / (1.0 + a);
         for &k in &self.boundary.vertices {
+            let (vx, vy, spin) = if respond {
+                let t = &w.types[w.discs.ty[k] as usize];
+                let f = w.discs.force[k];
+                let (am, ai) = (dt / (t.mass() * (1.0 + a)), dt / (t.inertia() * (1.0 + a)));
+                (f[0] * am, f[1] * am, w.discs.kin[k].w * c1 + f[2] * ai)
+            } else {
+                (0.0, 0.0, 0.0)
+            };
             let d = &mut w.discs.kin[k];
             let (dx, dy) = (d.x - c[0], d.y - c[1]);
-            d.vx = l[0][0] * dx + l[0][1] * dy;
-            d.vy = l[1][0] * dx + l[1][1] * dy;
+            d.vx = l[0][0] * dx + l[0][1] * dy + vx;
+            d.vy = l[1][0] * dx + l[1][1] * dy + vy;
+            d.w = spin;
         }
         w.step()
     }

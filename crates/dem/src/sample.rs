@@ -33,7 +33,7 @@ use crate::domain::Domain;
 use crate::health::DemError;
 use crate::material::{DiscType, Stiffness};
 use crate::servo::{Component, Servo};
-use crate::stage::{EndCondition, Stage, suggested_gain};
+use crate::stage::{EndCondition, Relax, Stage, suggested_gain};
 use crate::test::{Event, TestError, TestRun};
 use crate::world::World;
 
@@ -142,8 +142,9 @@ pub struct SampleReport {
     pub gamma0: f64,
     /// Solid fraction after geometric pre-compaction (discs' area over the hull's).
     pub solid_fraction_geometric: f64,
-    /// Cycles of each compaction stage.
+    /// Cycles of each compaction stage and why it ended.
     pub stage_cycles: Vec<u64>,
+    pub stage_ends: Vec<crate::test::EndReason>,
     /// The final measurement.
     pub final_state: Measurement,
 }
@@ -373,7 +374,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     let sn = spec.sigma_n;
     let gain = suggested_gain(sn, spec.kn_r, dt);
     let motion = BoundaryMotion::Responsive;
-    let approach = -5e-6 / dt;
+    let approach = -1e-5 / dt;
     let s11 = 2.0 * sn / (1.0 + spec.k0);
     let s22 = spec.k0 * s11;
     let stage = |name: &str, control: Control, until: Vec<EndCondition>, mu: f64| Stage {
@@ -381,22 +382,23 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
         control,
         until,
         max_cycles: spec.max_cycles,
-        extract_every: 0,
+        extract_every: 2000,
         relax: None,
         mu: Some(mu),
+        damping: None,
         dynamic: None,
     };
     vec![
         stage(
             "compaction mode 1 (μ = 0)",
-            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, motion },
-            vec![EndCondition::MeanStressMagnitude(0.05 * sn)],
+            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: 1000, motion },
+            vec![EndCondition::MeanStressMagnitude(0.3 * sn)],
             0.0,
         ),
         stage(
             "hydrostatic servo (μ = 0)",
-            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain, motion },
-            vec![EndCondition::Equilibrium { tol: 0.01, unbalanced: 2e-2 }],
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain, integral_cycles: 1000, motion },
+            vec![EndCondition::Compacted { tol: 0.01, window: 3, void_tol: 1e-3 }],
             0.0,
         ),
         stage(
@@ -409,15 +411,26 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
                     Servo::hold(Component::S12, 0.0),
                 ],
                 gain,
+                integral_cycles: 1000,
                 motion,
             },
-            vec![EndCondition::Equilibrium { tol: 0.005, unbalanced: 5e-3 }],
+            vec![EndCondition::Compacted { tol: 0.005, window: 3, void_tol: 5e-4 }],
             spec.mu,
         ),
+        Stage {
+            relax: Some(Relax { damping_factor: 10.0, tol: 2e-3, max_cycles: 50_000 }),
+            ..stage(
+                "relaxation (boundary frozen)",
+                Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion },
+                vec![EndCondition::Cycles(1)],
+                spec.mu,
+            )
+        },
     ]
 }
 
-/// Make a dense sample (steps 1–3). Fails if a compaction stage hits its cycle limit.
+/// Make a dense sample (steps 1–3). Fails if the mode-1 approach never reaches its stress;
+/// later stages that hit their cycle limit are reported in [`SampleReport::stage_ends`].
 pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
     let (pos, ty) = place(spec)?;
     let mut w = World::new(spec.types(0.0), Domain::Open)?;
@@ -439,13 +452,18 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
     let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
     let mut run = TestRun::new(w, app, stages, vec![])?;
     let mut stage_cycles = Vec::new();
+    let mut stage_ends = Vec::new();
     let mut last = None;
     loop {
         match run.advance(u64::MAX)? {
             Event::Extract(m) => last = Some(*m),
             Event::StageDone { stage, reason } => {
                 stage_cycles.push(run.stage_cycles);
-                if reason == crate::test::EndReason::CycleLimit {
+                stage_ends.push(reason);
+                // The frictionless and friction stages may stop at their cycle limit (the
+                // sample is then less settled, which the report shows); the mode-1 approach
+                // must reach its stress.
+                if reason == crate::test::EndReason::CycleLimit && stage == 0 {
                     let m = last.as_ref();
                     return Err(SampleError::NotConverged {
                         stage: names[stage].clone(),
@@ -472,6 +490,7 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
             gamma0: p.gamma,
             solid_fraction_geometric,
             stage_cycles,
+            stage_ends,
             final_state,
         },
         world,

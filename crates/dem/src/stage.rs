@@ -5,17 +5,17 @@
 //! are per unit time (see [`crate::control`]).
 //!
 //! Load paths (our reading of the thesis's Figure 5.4, METHOD §6) as stage lists:
-//! - Path 1, pure shear: servo on the mean stress σn, prescribed ε̇12 = ε̇21 > 0
+//! - Path 1, pure shear: servos hold σ11 = σ22 = σn, prescribed ε̇12 = ε̇21 > 0
 //!   ([`pure_shear`]). With the (3.42) formula and tension positive, θσ is the direction of
 //!   the least compressive principal stress, and ε̇12 > 0 puts it at π/4 (most compressive at
 //!   3π/4).
 //! - Path 2, biaxial compression: σ11 held, ε̇22 < 0 ([`biaxial`]): the most compressive
 //!   direction is x2 (π/2); θσ by (3.42) with tension positive is then 0.
-//! - Path 3, biaxial extension: σ11 held, ε̇22 > 0 ([`biaxial`] with a negative rate
-//!   argument... see its doc): the most compressive direction is x1.
-//! - Path 4: pure shear at constant σn from a special sample (e.g. a K0 = 1.5 anisotropic
-//!   one, made by [`crate::sample`]): the same stage as path 1 — the principal direction
-//!   rotates toward π/4 as the shear develops.
+//! - Path 3, biaxial extension: σ11 held, ε̇22 > 0 ([`biaxial`] with a positive rate): the
+//!   most compressive direction is x1.
+//! - Path 4: pure shear at constant mean stress σn ([`pure_shear_mean`]: servo on σn only)
+//!   from a special sample (e.g. a K0 = 1.5 anisotropic one, made by [`crate::sample`]): the
+//!   principal direction rotates toward π/4 as the shear develops.
 //! - Unload/reload ([`unload_reload`]): shear to εt₁, servo back to σ = σn·I, shear again.
 
 use serde::{Deserialize, Serialize};
@@ -43,6 +43,9 @@ pub enum EndCondition {
     Equilibrium { tol: f64, unbalanced: f64 },
     /// Steady state under continued shear, see [`SteadyRule`] (checked at extracts).
     SteadyState(SteadyRule),
+    /// Compaction done (checked at extracts): every servo within `tol` of its final target
+    /// and the void ratio's range over the last `window` extracts below `void_tol`.
+    Compacted { tol: f64, window: usize, void_tol: f64 },
 }
 
 /// Steady-state rule: over the last `window` extracts of the stage, the ranges (max − min) of
@@ -109,6 +112,10 @@ pub struct Stage {
     pub relax: Option<Relax>,
     /// Friction coefficient for every disc type from this stage on (None: unchanged).
     pub mu: Option<f64>,
+    /// Global damping α from this stage on, as a fraction of 2/Δt_crit (the smallest disc's
+    /// contact frequency; None: unchanged).
+    #[serde(default)]
+    pub damping: Option<f64>,
     pub dynamic: Option<DynamicRule>,
 }
 
@@ -127,6 +134,11 @@ impl Stage {
         {
             return bad(format!("friction coefficient must be ≥ 0, got {mu}"));
         }
+        if let Some(d) = self.damping
+            && !(d >= 0.0 && d.is_finite())
+        {
+            return bad(format!("damping must be ≥ 0, got {d}"));
+        }
         for u in &self.until {
             let ok = match *u {
                 EndCondition::Cycles(n) => n > 0,
@@ -135,6 +147,7 @@ impl Stage {
                 EndCondition::StressReached { tol } => tol > 0.0,
                 EndCondition::Equilibrium { tol, unbalanced } => tol > 0.0 && unbalanced > 0.0,
                 EndCondition::SteadyState(r) => r.window >= 2,
+                EndCondition::Compacted { tol, window, void_tol } => tol > 0.0 && window >= 2 && void_tol > 0.0,
             };
             if !ok {
                 return bad(format!("end condition {u:?} is out of range"));
@@ -154,11 +167,15 @@ impl Stage {
 pub struct Loading {
     /// Servo gain g (1/time); see [`suggested_gain`].
     pub gain: f64,
+    /// Servo integral time in cycles (see [`Control::integral_cycles`]).
+    pub integral_cycles: u64,
     pub motion: BoundaryMotion,
     pub extract_every: u64,
     pub max_cycles: u64,
     pub relax: Option<Relax>,
     pub dynamic: Option<DynamicRule>,
+    /// Global damping for the stages (fraction of 2/Δt_crit; None: keep the sample's).
+    pub damping: Option<f64>,
 }
 
 /// A servo gain that holds a stress of magnitude `sigma` on discs of stiffness `kn_r` well at
@@ -177,20 +194,37 @@ fn stage(name: &str, control: Control, until: Vec<EndCondition>, l: &Loading) ->
         extract_every: l.extract_every,
         relax: l.relax,
         mu: None,
+        damping: l.damping,
         dynamic: l.dynamic,
     }
 }
 
-/// Load path 1 (and 4): σn held at `sigma_n` by the hydrostatic servo while ε̇12 = ε̇21 =
+/// Load path 1: σ11 = σ22 = `sigma_n` held by the servo (mode 4) while ε̇12 = ε̇21 =
 /// `rate`/2 is applied (so εt grows at `rate`), until the total εt reaches `to_eps_t`.
+/// Holding both normal stresses keeps σn at its target and θσ at π/4.
 pub fn pure_shear(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Stage {
+    let control = Control {
+        rate: [[0.0, 0.5 * rate], [0.5 * rate, 0.0]],
+        servos: vec![Servo::hold(Component::S11, sigma_n), Servo::hold(Component::S22, sigma_n)],
+        gain: l.gain,
+        integral_cycles: l.integral_cycles,
+        motion: l.motion,
+    };
+    stage("pure shear", control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
+}
+
+/// Load path 4: pure shear at constant mean stress — only σn is servo-controlled (mode 3 +
+/// prescribed ε̇12 = ε̇21 = `rate`/2), so an initially anisotropic sample's principal stress
+/// direction is free to rotate toward π/4 as the shear develops.
+pub fn pure_shear_mean(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Stage {
     let control = Control {
         rate: [[0.0, 0.5 * rate], [0.5 * rate, 0.0]],
         servos: vec![Servo::hold(Component::Mean, sigma_n)],
         gain: l.gain,
+        integral_cycles: l.integral_cycles,
         motion: l.motion,
     };
-    stage("pure shear", control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
+    stage("pure shear (mean stress)", control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
 }
 
 /// Load paths 2 and 3: σ11 held at `sigma_11`, ε̇22 = `rate22` prescribed (negative:
@@ -201,6 +235,7 @@ pub fn biaxial(sigma_11: f64, rate22: f64, to_eps_t: f64, l: &Loading) -> Stage 
         rate: [[0.0, 0.0], [0.0, rate22]],
         servos: vec![Servo::hold(Component::S11, sigma_11)],
         gain: l.gain,
+        integral_cycles: l.integral_cycles,
         motion: l.motion,
     };
     let name = if rate22 < 0.0 { "biaxial compression" } else { "biaxial extension" };
@@ -219,6 +254,7 @@ pub fn servo_to(s11: f64, s22: f64, ramp: u64, tol: f64, unbalanced: f64, l: &Lo
             Servo::ramp(Component::S12, 0.0, ramp),
         ],
         gain: l.gain,
+        integral_cycles: l.integral_cycles,
         motion: l.motion,
     };
     stage("servo to stress", control, vec![EndCondition::Equilibrium { tol, unbalanced }], l)
@@ -228,7 +264,8 @@ pub fn servo_to(s11: f64, s22: f64, ramp: u64, tol: f64, unbalanced: f64, l: &Lo
 /// at deviatoric strain rate `rate` to `to_eps_t`.
 pub fn load_path(path: u8, sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Result<Vec<Stage>, DemError> {
     Ok(vec![match path {
-        1 | 4 => pure_shear(sigma_n, rate, to_eps_t, l),
+        1 => pure_shear(sigma_n, rate, to_eps_t, l),
+        4 => pure_shear_mean(sigma_n, rate, to_eps_t, l),
         2 => biaxial(sigma_n, -rate, to_eps_t, l),
         3 => biaxial(sigma_n, rate, to_eps_t, l),
         _ => return Err(DemError::InvalidSetting(format!("load path must be 1–4, got {path}"))),

@@ -153,6 +153,7 @@ impl TestRun {
 
     /// Measure now (refreshes the boundary).
     pub fn measure_now(&mut self) -> Measurement {
+        self.world.prepare();
         self.apparatus.refresh(&mut self.world);
         let mut m = measure(&self.world, &self.apparatus.boundary, &self.apparatus.gauge, &self.subs);
         m.stage = self.stage.min(self.stages.len().saturating_sub(1));
@@ -166,6 +167,12 @@ impl TestRun {
             for t in &mut self.world.types {
                 t.mu = mu;
             }
+            self.world.invalidate();
+        }
+        if let Some(d) = st.damping {
+            let (crit, _) = self.world.critical_time_step();
+            self.base_alpha = d * 2.0 / crit;
+            self.world.params.alpha = self.base_alpha;
             self.world.invalidate();
         }
         let control = st.control.clone();
@@ -182,7 +189,10 @@ impl TestRun {
     /// Run at most `max_cycles` cycles, returning at the first event.
     pub fn advance(&mut self, max_cycles: u64) -> Result<Event, TestError> {
         if !self.ready {
+            // After loading: derived data (pair constants, adjacency) must exist before the
+            // next measurement; prepare() does now what the next cycle would have done.
             self.world.invalidate();
+            self.world.prepare();
             self.ready = true;
         }
         if let Some(e) = self.pending.pop_front() {
@@ -229,8 +239,10 @@ impl TestRun {
         let mut end: Option<EndReason> = None;
         if sc % self.apparatus.update_every == 0 {
             self.apparatus.refresh(&mut self.world);
-            let active = self.active.as_ref().expect("stage begun");
+            let every = self.apparatus.update_every;
+            let active = self.active.as_mut().expect("stage begun");
             let stress = self.apparatus.stress;
+            active.integrate(&stress, sc, every);
             self.apparatus.rate = active.rate(&stress, sc);
             if let Some(rule) = st.dynamic {
                 let b = balance(&self.world, &self.apparatus.boundary);
@@ -286,7 +298,7 @@ impl TestRun {
                     && active.final_error(stress) < tol
                     && balance(&self.world, &self.apparatus.boundary).ratio < unbalanced
             }
-            EndCondition::SteadyState(_) => false,
+            EndCondition::SteadyState(_) | EndCondition::Compacted { .. } => false,
         })
     }
 
@@ -306,9 +318,13 @@ impl TestRun {
         self.apparatus.cycle(&mut self.world)?;
         let cycles = cycles + 1;
         let r = self.stages[self.stage].relax.unwrap_or_default();
+        let check = cycles % self.apparatus.update_every == 0;
+        if check {
+            // Keep the boundary set current (a disc squeezed out joins the frozen boundary).
+            self.apparatus.refresh(&mut self.world);
+        }
         let done = cycles >= r.max_cycles
-            || (cycles % self.apparatus.update_every == 0
-                && balance(&self.world, &self.apparatus.boundary).ratio < r.tol);
+            || (check && balance(&self.world, &self.apparatus.boundary).ratio < r.tol);
         if done {
             self.world.params.alpha = self.base_alpha;
             self.world.invalidate();
@@ -328,6 +344,17 @@ impl TestRun {
         self.history.push(Summary { gamma: m.packing.gamma, void_ratio: m.packing.void_ratio, a: m.a, sin_phi });
         if end.is_none() {
             for (k, u) in st.until.iter().enumerate() {
+                if let EndCondition::Compacted { tol, window, void_tol } = *u
+                    && self.history.len() >= window
+                    && self.active.as_ref().is_some_and(|a| a.ramps_done(self.stage_cycles) && a.final_error(&m.stress) < tol)
+                {
+                    let w = &self.history[self.history.len() - window..];
+                    let (lo, hi) = w.iter().fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(s.void_ratio), b.max(s.void_ratio)));
+                    if hi - lo < void_tol {
+                        end = Some(EndReason::Condition(k));
+                        break;
+                    }
+                }
                 if let EndCondition::SteadyState(rule) = u
                     && self.history.len() >= rule.window
                 {

@@ -1,0 +1,382 @@
+//! The flexible-boundary apparatus on a real prepared sample: boundary = convex hull, strain
+//! from boundary displacements (mode 1), static equilibrium (4.16) vs (2.5), the servo under
+//! pure shear, the dense isotropic sample, and bit-identical resume.
+//!
+//! One 400-disc sample is prepared once per test binary and shared (≈3 s in release).
+
+use std::f64::consts::FRAC_PI_4;
+use std::sync::OnceLock;
+use std::time::Instant;
+
+use disco_dem::apparatus_measure::*;
+use disco_dem::boundary::convex_hull;
+use disco_dem::control::{BoundaryMotion, Control};
+use disco_dem::sample::{Sample, SampleSpec, prepare};
+use disco_dem::stage::*;
+use disco_dem::test::{Event, TestRun};
+use disco_dem::*;
+
+const SIGMA_N: f64 = -2.0e6;
+
+fn spec(n: usize, mu: f64, seed: u64) -> SampleSpec {
+    let sizes = sizes::scaled(&sizes::named("thesis-1000").unwrap(), n);
+    SampleSpec::thesis(sizes, mu, seed)
+}
+
+fn shared() -> &'static Sample {
+    static S: OnceLock<Sample> = OnceLock::new();
+    S.get_or_init(|| {
+        let t = Instant::now();
+        let s = prepare(&spec(400, 0.5, 1)).expect("sample preparation");
+        eprintln!(
+            "prepared 400 discs in {:.2}s: e0 {:.4} γ0 {:.3} stages {:?}",
+            t.elapsed().as_secs_f64(),
+            s.report.e0,
+            s.report.gamma0,
+            s.report.stage_cycles
+        );
+        s
+    })
+}
+
+fn loading(w: &World, extract_every: u64) -> Loading {
+    Loading {
+        gain: suggested_gain(SIGMA_N, 3.75e10, w.params.dt),
+        integral_cycles: 1000,
+        motion: BoundaryMotion::Responsive,
+        extract_every,
+        max_cycles: 200_000,
+        relax: None,
+        dynamic: None,
+        // Measured on this sample: α = 0.01·2/Δt_crit (the compaction's) lets σn stray 1.06%
+        // at extracts, 0.03 holds it within 0.5%, 0.1 gives 0.9% again.
+        damping: Some(0.03),
+    }
+}
+
+fn run_all(run: &mut TestRun) -> Vec<Measurement> {
+    let mut out = Vec::new();
+    run.run_to_end(|e| {
+        if let Event::Extract(m) = e {
+            out.push((**m).clone());
+        }
+    })
+    .expect("test runs");
+    out
+}
+
+/// A thesis-size 1000-disc sample (also times the preparation).
+fn big() -> &'static Sample {
+    static S: OnceLock<Sample> = OnceLock::new();
+    S.get_or_init(|| {
+        let t = Instant::now();
+        let s = prepare(&spec(1000, 0.5, 3)).expect("sample preparation");
+        eprintln!(
+            "prepared 1000 discs in {:.2}s: e0 {:.4} γ0 {:.3} a {:.4} stages {:?}",
+            t.elapsed().as_secs_f64(),
+            s.report.e0,
+            s.report.gamma0,
+            s.report.final_state.a,
+            s.report.stage_cycles
+        );
+        s
+    })
+}
+
+/// Pure shear (load path 1) of the shared sample to εt = 3% at the thesis's rate
+/// ε̇t Δt = 5e-7 (10% in 200,000 cycles).
+fn sheared() -> &'static (Vec<Measurement>, TestRun) {
+    static S: OnceLock<(Vec<Measurement>, TestRun)> = OnceLock::new();
+    S.get_or_init(|| {
+        let s = shared().clone();
+        let l = loading(&s.world, 4000);
+        let rate = 5e-7 / s.world.params.dt;
+        let stages = vec![pure_shear(SIGMA_N, rate, 0.03, &l)];
+        let mut run = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
+        let t = Instant::now();
+        let m = run_all(&mut run);
+        eprintln!("pure shear to 3%: {} cycles in {:.2}s", run.world.cycle, t.elapsed().as_secs_f64());
+        for x in &m {
+            eprintln!(
+                "  εt {:.4} σn {:.5e} σt {:.4e} θσ {:.4} ratio {:.2e}",
+                x.strain_inv.eps_t, x.stress_inv.sigma_n, x.stress_inv.sigma_t, x.stress_inv.theta_sigma, x.balance.ratio
+            );
+        }
+        (m, run)
+    })
+}
+
+fn centres(w: &World) -> Vec<[f64; 2]> {
+    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
+}
+
+fn sorted(mut v: Vec<usize>) -> Vec<usize> {
+    v.sort_unstable();
+    v
+}
+
+#[test]
+fn boundary_discs_are_the_convex_hull_of_the_centres_before_and_after_deformation() {
+    let s = shared();
+    let b = &s.apparatus.boundary;
+    assert_eq!(sorted(b.vertices.clone()), sorted(convex_hull(&centres(&s.world))));
+    assert!(b.vertices.len() > 20, "a 400-disc sample has a rim of boundary discs: {}", b.vertices.len());
+    for (k, &isb) in b.is_boundary.iter().enumerate() {
+        assert_eq!(isb, b.vertices.contains(&k));
+    }
+    let (_, run) = sheared();
+    let mut run = run.clone();
+    let before = run.apparatus.boundary.vertices.clone();
+    run.measure_now();
+    let b = &run.apparatus.boundary;
+    assert_eq!(sorted(b.vertices.clone()), sorted(convex_hull(&centres(&run.world))));
+    assert_ne!(sorted(before), sorted(s.apparatus.boundary.vertices.clone()), "shear changed the boundary set");
+    // Every disc is inside or on the polygon, and V is the shoelace area of the hull.
+    for k in 0..run.world.discs.len() {
+        let d = &run.world.discs.kin[k];
+        assert!(!b.outside(&run.world, [d.x, d.y]), "disc {k} outside the boundary polygon");
+    }
+    assert!(b.changes > 0);
+}
+
+#[test]
+fn hull_update_is_cheap_next_to_a_cycle() {
+    let mut s = shared().clone();
+    let n = 2000;
+    let t = Instant::now();
+    s.world.run(n).unwrap();
+    let cycle = t.elapsed().as_secs_f64() / n as f64;
+    let t = Instant::now();
+    for _ in 0..n {
+        s.apparatus.boundary.update(&s.world);
+    }
+    let hull = t.elapsed().as_secs_f64() / n as f64;
+    eprintln!("400 discs: cycle {:.2} µs, hull update {:.2} µs ({:.1}% of a cycle)", cycle * 1e6, hull * 1e6, 100.0 * hull / cycle);
+    // The apparatus updates the hull every 10 cycles: its share must stay small.
+    assert!(hull / 10.0 < 0.5 * cycle, "hull update {hull:.3e}s vs cycle {cycle:.3e}s");
+}
+
+#[test]
+fn mode_1_strain_from_boundary_displacements_equals_the_imposed_homogeneous_strain() {
+    let s = shared().clone();
+    let dt = s.world.params.dt;
+    let cycles = 5000u64;
+    // v_i = L_ij x_j: compression along x1, extension along x2, shear and a rigid rotation.
+    let l = [[-2.0e-6 / dt, 0.3e-6 / dt], [0.7e-6 / dt, 1.0e-6 / dt]];
+    let control = Control { rate: l, servos: vec![], gain: 0.0, integral_cycles: 0, motion: BoundaryMotion::Prescribed };
+    let stage = Stage {
+        name: "mode 1".into(),
+        control,
+        until: vec![EndCondition::Cycles(cycles)],
+        max_cycles: cycles,
+        extract_every: 0,
+        relax: None,
+        mu: None,
+        damping: None,
+        dynamic: None,
+    };
+    let mut run = TestRun::new(s.world, s.apparatus, vec![stage], vec![]).unwrap();
+    let m = run_all(&mut run);
+    let e = m.last().unwrap().strain;
+    let t = cycles as f64 * dt;
+    // (4.17) gives ε_ij = ∂u_j/∂x_i = L_ji t.
+    let want = [[l[0][0] * t, l[1][0] * t], [l[0][1] * t, l[1][1] * t]];
+    let norm = want.iter().flatten().map(|x| x * x).sum::<f64>().sqrt();
+    let err = (0..2).flat_map(|i| (0..2).map(move |j| (i, j))).map(|(i, j)| (e[i][j] - want[i][j]).powi(2)).sum::<f64>().sqrt();
+    eprintln!("mode 1: measured {e:?} imposed {want:?} relative error {:.2e}", err / norm);
+    assert!(err / norm < 0.01, "strain error {:.3e} of {norm:.3e}", err);
+    let inv = strain_invariants(&e);
+    assert!((inv.eps_n - (l[0][0] + l[1][1]) * t).abs() < 0.01 * norm);
+    // Rotation: a counter-clockwise spin ω = (L21 − L12)/2 gives εw = −2ω t.
+    assert!((inv.eps_w + (l[1][0] - l[0][1]) * t).abs() < 0.01 * norm, "εw {}", inv.eps_w);
+}
+
+#[test]
+fn the_servo_holds_sigma_n_within_one_percent_through_pure_shear_at_theta_pi_over_4() {
+    let (m, _) = sheared();
+    assert!(m.len() >= 10, "{} extracts", m.len());
+    let mut worst = 0.0f64;
+    let mut worst_theta = 0.0f64;
+    for x in m {
+        let err = (x.stress_inv.sigma_n - SIGMA_N).abs() / SIGMA_N.abs();
+        worst = worst.max(err);
+        if x.strain_inv.eps_t >= 0.005 {
+            worst_theta = worst_theta.max((x.stress_inv.theta_sigma - FRAC_PI_4).abs());
+        }
+    }
+    let last = m.last().unwrap();
+    eprintln!(
+        "pure shear: worst σn error {:.3}%, worst |θσ − π/4| {:.4}, final εt {:.4} sinφ {:.3} εn {:.4}",
+        100.0 * worst,
+        worst_theta,
+        last.strain_inv.eps_t,
+        last.stress_inv.sigma_t / last.stress_inv.sigma_n.abs(),
+        last.strain_inv.eps_n
+    );
+    assert!(worst < 0.01, "σn strayed {:.3}% from the target", 100.0 * worst);
+    assert!(worst_theta < 0.05, "θσ strayed {worst_theta:.4} rad from π/4");
+    assert!(last.strain_inv.eps_t >= 0.03);
+    assert!(last.stress_inv.sigma_t / last.stress_inv.sigma_n.abs() > 0.2, "the sample carries shear");
+}
+
+/// Freeze the boundary and relax (10× damping) until the out-of-balance ratio is below 2e-3.
+fn relaxed(world: World, apparatus: control::Apparatus) -> (Measurement, TestRun) {
+    let stage = Stage {
+        name: "relax".into(),
+        control: Control { rate: [[0.0; 2]; 2], servos: vec![], gain: 0.0, integral_cycles: 0, motion: BoundaryMotion::Responsive },
+        until: vec![EndCondition::Cycles(1)],
+        max_cycles: 1,
+        extract_every: 0,
+        relax: Some(Relax { damping_factor: 10.0, tol: 2e-3, max_cycles: 100_000 }),
+        mu: None,
+        damping: None,
+        dynamic: None,
+    };
+    let mut run = TestRun::new(world, apparatus, vec![stage], vec![]).unwrap();
+    let m = run_all(&mut run).pop().unwrap();
+    (m, run)
+}
+
+fn rel(a: &Tensor, b: &Tensor, scale: f64) -> f64 {
+    (0..2).flat_map(|i| (0..2).map(move |j| (i, j))).map(|(i, j)| (a[i][j] - b[i][j]).abs()).fold(0.0, f64::max) / scale
+}
+
+#[test]
+fn static_equilibrium_contact_stress_matches_boundary_force_stress() {
+    let (_, run) = sheared();
+    let (m, run) = relaxed(run.world.clone(), run.apparatus.clone());
+    let b = &run.apparatus.boundary;
+    let full = full_contact_stress(&run.world, b);
+    let sn = m.stress_inv.sigma_n.abs();
+    assert!(m.balance.quasi_static && m.balance.ratio < 2e-3, "relaxed: ratio {}", m.balance.ratio);
+    // The complete contact sum equals (2.5) in static equilibrium.
+    let d_full = rel(&full, &m.boundary_stress, sn);
+    // (4.16) differs from it by the boundary discs' own share (boundary layer).
+    let d_416 = rel(&m.stress, &m.boundary_stress, sn);
+    let asym = (m.stress[0][1] - m.stress[1][0]).abs() / m.stress_inv.sigma_t;
+    eprintln!(
+        "relaxed sheared sample: (4.16) {:?}\n  (2.5) {:?}\n  full {:?}\n  |full − (2.5)| {:.3}% |(4.16) − (2.5)| {:.2}% of σn; |σ12 − σ21| {:.3}% of σt",
+        m.stress, m.boundary_stress, full, 100.0 * d_full, 100.0 * d_416, 100.0 * asym
+    );
+    assert!(d_full < 0.01, "complete contact sum vs (2.5): {:.3}%", 100.0 * d_full);
+    assert!(asym < 0.01, "σ12 vs σ21: {:.3}% of σt", 100.0 * asym);
+    // The boundary layer of a 400-disc sample: ~N_b disc areas over V.
+    assert!(d_416 < 0.12, "(4.16) vs (2.5): {:.2}%", 100.0 * d_416);
+}
+
+/// |(4.16) − (2.5)| / |σn| of a prepared (relaxed) sample.
+fn boundary_layer(s: &Sample) -> f64 {
+    let m = &s.report.final_state;
+    let d = rel(&m.stress, &m.boundary_stress, m.stress_inv.sigma_n.abs());
+    eprintln!("{} discs: |(4.16) − (2.5)| = {:.2}% of σn (ratio {:.1e})", s.world.discs.len(), 100.0 * d, m.balance.ratio);
+    d
+}
+
+#[test]
+fn the_boundary_layer_difference_shrinks_with_sample_size() {
+    let d200 = boundary_layer(&prepare(&spec(200, 0.5, 3)).unwrap());
+    let d1000 = boundary_layer(big());
+    // ∝ 1/√N: a factor √5 ≈ 2.2 expected.
+    assert!(d1000 < 0.6 * d200, "200 discs {d200:.4}, 1000 discs {d1000:.4}");
+}
+
+/// The 3% agreement of METHOD §4 needs a few thousand discs (the difference goes as 1/√N).
+#[test]
+#[ignore = "slow (about a minute): cargo test --release -p disco-dem --test apparatus -- --ignored"]
+fn boundary_layer_is_under_three_percent_for_a_large_sample() {
+    assert!(boundary_layer(&prepare(&spec(4000, 0.5, 3)).unwrap()) < 0.03);
+}
+
+/// The contact-normal anisotropy of an isotropic sample is a noise of order √(8/M_V) for
+/// independent normals (0.05 at M_V ≈ 3000), less for a dense packing; so the a < 0.05
+/// check is made on the 1000-disc sample, the size the thesis used.
+#[test]
+fn the_dense_isotropic_sample_is_isotropic_and_quasi_static() {
+    let s = big();
+    let m = &s.report.final_state;
+    let p = &m.packing;
+    eprintln!(
+        "dense sample: e0 {:.4} γ0 {:.3} m_v {:.4} (5.1: {:.4}) l0 {:.4} a {:.4} σ {:?} ratio {:.2e} vmax {:.2e}",
+        p.void_ratio, p.gamma, p.m_v, p.m_v_from_5_1(), p.l0, m.a, m.stress, m.balance.ratio, m.balance.max_speed
+    );
+    assert!(m.a < 0.05, "second-order contact anisotropy a = {}", m.a);
+    assert!(m.balance.quasi_static && m.balance.ratio < 0.01);
+    // Speeds: under 1e-5 of the smallest radius per cycle.
+    assert!(m.balance.max_speed * s.world.params.dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
+    assert!(shared().report.final_state.balance.quasi_static, "the 400-disc sample too");
+    assert!((m.stress_inv.sigma_n - SIGMA_N).abs() < 0.03 * SIGMA_N.abs(), "σn {}", m.stress_inv.sigma_n);
+    assert!(m.stress_inv.sigma_t < 0.03 * SIGMA_N.abs(), "isotropic: σt {}", m.stress_inv.sigma_t);
+    assert!(p.gamma > 2.5 && p.gamma < 4.5, "γ0 {}", p.gamma);
+    assert!(p.void_ratio > 0.1 && p.void_ratio < 0.35, "e0 {}", p.void_ratio);
+    assert_eq!(s.report.e0, p.void_ratio);
+    // (5.1) holds up to the boundary's share of the area.
+    assert!((p.m_v - p.m_v_from_5_1()).abs() < 0.15 * p.m_v);
+    // Every contact vector is a unit normal with a loaded contact.
+    let v = contact_vectors(&s.world, &s.apparatus.boundary);
+    assert_eq!(v.len(), 2 * p.contacts);
+    assert!(v.iter().all(|c| c.fn_ > 0.0 && (c.nx.hypot(c.ny) - 1.0).abs() < 1e-12 && c.l > 0.0));
+}
+
+#[test]
+fn sub_assembly_of_the_centre_sees_the_sample_stress() {
+    let s = shared();
+    let c = s.apparatus.boundary.centroid;
+    let rc = 0.6 * (s.apparatus.boundary.area / std::f64::consts::PI).sqrt();
+    let sub = sub_assembly(&s.world, &Circle { centre: c, radius: rc });
+    let m = &s.report.final_state;
+    eprintln!("sub-assembly r = {rc:.2}: σ {:?} γ {:.3} e {:.4}", sub.stress, sub.packing.gamma, sub.packing.void_ratio);
+    assert!(sub.packing.discs > 50);
+    assert!(sub.a < 0.2);
+    assert!((sub.invariants.sigma_n - m.stress_inv.sigma_n).abs() < 0.15 * m.stress_inv.sigma_n.abs());
+}
+
+#[test]
+fn a_checkpointed_and_resumed_test_is_bit_identical() {
+    let s = shared().clone();
+    let mut l = loading(&s.world, 1000);
+    l.relax = Some(Relax { damping_factor: 10.0, tol: 0.05, max_cycles: 300 });
+    let rate = 1e-6 / s.world.params.dt;
+    let stages = vec![pure_shear(SIGMA_N, rate, 0.004, &l), servo_to(SIGMA_N, SIGMA_N, 500, 0.01, 0.5, &l)];
+    let mut a = TestRun::new(s.world.clone(), s.apparatus.clone(), stages.clone(), vec![]).unwrap();
+    let ma = run_all(&mut a);
+    let mut b = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
+    let mut mb = Vec::new();
+    let mut calls = 0;
+    loop {
+        let e = b.advance(777).unwrap();
+        calls += 1;
+        if calls % 5 == 0 && std::env::var_os("NO_ROUNDTRIP").is_none() {
+            let bytes = postcard::to_allocvec(&b).unwrap();
+            b = postcard::from_bytes(&bytes).unwrap();
+        }
+        match e {
+            Event::Extract(m) => mb.push(*m),
+            Event::Finished(_) => break,
+            _ => {}
+        }
+    }
+    assert!(ma.len() >= 4);
+    assert_eq!(ma, mb, "extracts differ");
+    assert_eq!(a.world.cycle, b.world.cycle);
+    for (x, y) in a.world.discs.kin.iter().zip(&b.world.discs.kin) {
+        assert_eq!(x, y);
+    }
+}
+
+#[test]
+fn bad_stage_settings_are_refused() {
+    let s = shared();
+    let l = loading(&s.world, 0);
+    let mut st = pure_shear(SIGMA_N, 1.0, 0.01, &l);
+    st.until.clear();
+    let e = TestRun::new(s.world.clone(), s.apparatus.clone(), vec![st], vec![]).unwrap_err();
+    assert!(e.to_string().contains("no end condition"), "{e}");
+    let mut st = pure_shear(SIGMA_N, 1.0, 0.01, &l);
+    st.mu = Some(-0.1);
+    let e = TestRun::new(s.world.clone(), s.apparatus.clone(), vec![st], vec![]).unwrap_err();
+    assert!(e.to_string().contains("≥ 0"), "{e}");
+    assert!(load_path(5, SIGMA_N, 1.0, 0.1, &l).is_err());
+    let mut bad = spec(50, 0.5, 1);
+    bad.sizes[0].0 = -1.0;
+    assert!(prepare(&bad).is_err());
+}
