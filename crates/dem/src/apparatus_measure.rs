@@ -11,6 +11,8 @@
 //! part; for the rotation εw = ε21 − ε12 of (4.18) a counter-clockwise rigid rotation by ω gives
 //! εw = −2ω.
 
+#![allow(clippy::needless_range_loop)]
+
 use serde::{Deserialize, Serialize};
 
 use crate::boundary::Boundary;

@@ -3,7 +3,9 @@
 //! Every cycle each boundary disc at x gets the velocity v_i = ε̇_ij (x_j − x_c,j)   (4.20)
 //! about the polygon centroid x_c, where the applied strain rate is
 //!
-//!     ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::servo`]),
+//! ```text
+//! ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::servo`]),
+//! ```
 //!
 //! a servo term being dropped for any entry where it opposes a non-zero prescribed rate and is
 //! larger, so a servo never swamps the prescribed strain rate. With
@@ -70,7 +72,7 @@ impl Control {
         if self.rate.iter().flatten().any(|x| !x.is_finite()) {
             return bad("strain rate must be finite".into());
         }
-        if !self.servos.is_empty() && !(self.gain > 0.0 && self.gain.is_finite()) {
+        if !self.servos.is_empty() && (self.gain.is_nan() || self.gain <= 0.0 || self.gain.is_infinite()) {
             return bad(format!("servo gain must be > 0, got {}", self.gain));
         }
         for (k, s) in self.servos.iter().enumerate() {

@@ -20,6 +20,8 @@
 //! Seeded and reproducible: the same spec gives the bit-identical sample.
 //! Units: thesis dimensionless values; stresses tension positive.
 
+#![allow(clippy::needless_range_loop)]
+
 use std::collections::HashMap;
 
 use rand::{RngExt, SeedableRng};

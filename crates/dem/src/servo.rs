@@ -2,7 +2,9 @@
 //!
 //! For each controlled stress component the servo asks for the strain rate
 //!
-//!     ε̇_servo = g (σ^b − σ) / |σ^b|, clipped to ±g,
+//! ```text
+//! ε̇_servo = g (σ^b − σ) / |σ^b|, clipped to ±g,
+//! ```
 //!
 //! with σ the measured contact stress (4.16), σ^b the (possibly ramped) target and g the gain,
 //! a strain rate (1/time). Stresses are tension positive, so a sample more compressed than its
@@ -94,7 +96,7 @@ impl Servo {
 
 /// The servo law: g (σ^b − σ)/norm, clipped to ±g.
 pub fn servo_rate(gain: f64, target: f64, measured: f64, norm: f64) -> f64 {
-    if !(norm > 0.0) {
+    if norm.is_nan() || norm <= 0.0 {
         return 0.0;
     }
     (gain * (target - measured) / norm).clamp(-gain, gain)

@@ -283,14 +283,16 @@ pub fn unload_reload(
     ramp: u64,
     l: &Loading,
 ) -> Result<Vec<Stage>, DemError> {
-    if !(unload_at < to_eps_t) {
+    if unload_at.is_nan() || unload_at >= to_eps_t {
         return Err(DemError::InvalidSetting(format!(
             "unload strain {unload_at} must be below the final strain {to_eps_t}"
         )));
     }
     let mut v = load_path(path, sigma_n, rate, unload_at, l)?;
-    let mut unload = servo_to(sigma_n, sigma_n, ramp, 0.01, 0.01, l);
+    let mut unload = servo_to(sigma_n, sigma_n, ramp, 0.01, 1.0, l);
     unload.name = "unload".into();
+    // Under the servo the out-of-balance ratio stays well above 1%: end on the stress alone.
+    unload.until = vec![EndCondition::StressReached { tol: 0.01 }];
     v.push(unload);
     let mut reload = load_path(path, sigma_n, rate, to_eps_t, l)?;
     reload[0].name = format!("reload {}", reload[0].name);

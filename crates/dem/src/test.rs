@@ -119,7 +119,10 @@ impl TestRun {
                 return Err(DemError::InvalidSetting(format!("sub-assembly radius must be > 0, got {}", c.radius)));
             }
         }
+        // Derived data (pair constants) must exist before the first measurement, also for a
+        // world just loaded from a checkpoint.
         world.invalidate();
+        world.prepare();
         apparatus.refresh(&mut world);
         apparatus.gauge = crate::apparatus_measure::StrainGauge::new(&world, &apparatus.boundary);
         let base_alpha = world.params.alpha;
@@ -237,7 +240,7 @@ impl TestRun {
         let sc = self.stage_cycles;
         let st = &self.stages[self.stage];
         let mut end: Option<EndReason> = None;
-        if sc % self.apparatus.update_every == 0 {
+        if sc.is_multiple_of(self.apparatus.update_every) {
             self.apparatus.refresh(&mut self.world);
             let every = self.apparatus.update_every;
             let active = self.active.as_mut().expect("stage begun");
@@ -269,7 +272,7 @@ impl TestRun {
         if end.is_none() && sc >= st.max_cycles {
             end = Some(EndReason::CycleLimit);
         }
-        let extract_due = st.extract_every > 0 && sc % st.extract_every == 0;
+        let extract_due = st.extract_every > 0 && sc.is_multiple_of(st.extract_every);
         if end.is_some() || extract_due {
             self.request_extract(end);
         }
@@ -318,7 +321,7 @@ impl TestRun {
         self.apparatus.cycle(&mut self.world)?;
         let cycles = cycles + 1;
         let r = self.stages[self.stage].relax.unwrap_or_default();
-        let check = cycles % self.apparatus.update_every == 0;
+        let check = cycles.is_multiple_of(self.apparatus.update_every);
         if check {
             // Keep the boundary set current (a disc squeezed out joins the frozen boundary).
             self.apparatus.refresh(&mut self.world);

@@ -2,7 +2,9 @@
 //! from boundary displacements (mode 1), static equilibrium (4.16) vs (2.5), the servo under
 //! pure shear, the dense isotropic sample, and bit-identical resume.
 //!
-//! One 400-disc sample is prepared once per test binary and shared (≈3 s in release).
+//! One 400-disc sample is prepared once per test binary and shared (≈3 s in release); it
+//! is also cached in CARGO_TARGET_TMPDIR under a hash of the engine's sources, so test
+//! runners that start one process per test (nextest) prepare it once per code change.
 
 use std::f64::consts::FRAC_PI_4;
 use std::sync::OnceLock;
@@ -23,13 +25,54 @@ fn spec(n: usize, mu: f64, seed: u64) -> SampleSpec {
     SampleSpec::thesis(sizes, mu, seed)
 }
 
+/// `prepare(spec)`, cached on disk under a hash of the spec and of every engine source.
+fn cached_prepare(spec: &SampleSpec) -> Sample {
+    use std::hash::{DefaultHasher, Hash, Hasher};
+    const SOURCES: &[&str] = &[
+        include_str!("../src/apparatus_measure.rs"),
+        include_str!("../src/boundary.rs"),
+        include_str!("../src/contact.rs"),
+        include_str!("../src/control.rs"),
+        include_str!("../src/discs.rs"),
+        include_str!("../src/domain.rs"),
+        include_str!("../src/health.rs"),
+        include_str!("../src/material.rs"),
+        include_str!("../src/neighbor.rs"),
+        include_str!("../src/sample.rs"),
+        include_str!("../src/servo.rs"),
+        include_str!("../src/sizes.rs"),
+        include_str!("../src/stage.rs"),
+        include_str!("../src/test.rs"),
+        include_str!("../src/world.rs"),
+    ];
+    let mut h = DefaultHasher::new();
+    SOURCES.hash(&mut h);
+    format!("{spec:?}").hash(&mut h);
+    let n: usize = spec.sizes.iter().map(|s| s.1).sum();
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("apparatus-sample-{n}-{:016x}.postcard", h.finish()));
+    if let Ok(bytes) = std::fs::read(&path)
+        && let Ok(mut s) = postcard::from_bytes::<Sample>(&bytes)
+    {
+        // Pair constants are derived data, rebuilt before measuring (as a cycle would).
+        s.world.prepare();
+        return s;
+    }
+    let s = prepare(spec).expect("sample preparation");
+    // Write then rename: concurrent test processes race harmlessly (same bytes).
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    if std::fs::write(&tmp, postcard::to_allocvec(&s).unwrap()).is_ok() {
+        let _ = std::fs::rename(&tmp, &path);
+    }
+    s
+}
+
 fn shared() -> &'static Sample {
     static S: OnceLock<Sample> = OnceLock::new();
     S.get_or_init(|| {
         let t = Instant::now();
-        let s = prepare(&spec(400, 0.5, 1)).expect("sample preparation");
+        let s = cached_prepare(&spec(400, 0.5, 1));
         eprintln!(
-            "prepared 400 discs in {:.2}s: e0 {:.4} γ0 {:.3} stages {:?}",
+            "prepared (or loaded) 400 discs in {:.2}s: e0 {:.4} γ0 {:.3} stages {:?}",
             t.elapsed().as_secs_f64(),
             s.report.e0,
             s.report.gamma0,
@@ -70,9 +113,9 @@ fn big() -> &'static Sample {
     static S: OnceLock<Sample> = OnceLock::new();
     S.get_or_init(|| {
         let t = Instant::now();
-        let s = prepare(&spec(1000, 0.5, 3)).expect("sample preparation");
+        let s = cached_prepare(&spec(1000, 0.5, 3));
         eprintln!(
-            "prepared 1000 discs in {:.2}s: e0 {:.4} γ0 {:.3} a {:.4} stages {:?}",
+            "prepared (or loaded) 1000 discs in {:.2}s: e0 {:.4} γ0 {:.3} a {:.4} stages {:?}",
             t.elapsed().as_secs_f64(),
             s.report.e0,
             s.report.gamma0,
@@ -274,17 +317,21 @@ fn boundary_layer(s: &Sample) -> f64 {
 
 #[test]
 fn the_boundary_layer_difference_shrinks_with_sample_size() {
-    let d200 = boundary_layer(&prepare(&spec(200, 0.5, 3)).unwrap());
+    let d200 = boundary_layer(&cached_prepare(&spec(200, 0.5, 3)));
     let d1000 = boundary_layer(big());
     // ∝ 1/√N: a factor √5 ≈ 2.2 expected.
     assert!(d1000 < 0.6 * d200, "200 discs {d200:.4}, 1000 discs {d1000:.4}");
 }
 
-/// The 3% agreement of METHOD §4 needs a few thousand discs (the difference goes as 1/√N).
+/// Does the 3% agreement of METHOD §4 come with a few thousand discs? Measured: no — a
+/// 4000-disc sample made by `prepare` gave 15% (the boundary-only compaction leaves the rim
+/// more stressed than the core at this size), so this stays an open item.
 #[test]
 #[ignore = "slow (about a minute): cargo test --release -p disco-dem --test apparatus -- --ignored"]
 fn boundary_layer_is_under_three_percent_for_a_large_sample() {
-    assert!(boundary_layer(&prepare(&spec(4000, 0.5, 3)).unwrap()) < 0.03);
+    let s = prepare(&spec(4000, 0.5, 3)).unwrap();
+    eprintln!("4000 discs: stages {:?} {:?}", s.report.stage_cycles, s.report.stage_ends);
+    assert!(boundary_layer(&s) < 0.03);
 }
 
 /// The contact-normal anisotropy of an isotropic sample is a noise of order √(8/M_V) for
@@ -379,4 +426,65 @@ fn bad_stage_settings_are_refused() {
     let mut bad = spec(50, 0.5, 1);
     bad.sizes[0].0 = -1.0;
     assert!(prepare(&bad).is_err());
+}
+
+/// Run `stages` on a copy of the shared sample; extracts with the stage index they ended.
+fn run_stages(stages: Vec<Stage>) -> (Vec<Measurement>, Vec<(usize, test::EndReason)>) {
+    let s = shared().clone();
+    let mut run = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
+    let (mut m, mut ends) = (Vec::new(), Vec::new());
+    run.run_to_end(|e| match e {
+        Event::Extract(x) => m.push((**x).clone()),
+        Event::StageDone { stage, reason } => ends.push((*stage, *reason)),
+        _ => {}
+    })
+    .unwrap();
+    (m, ends)
+}
+
+#[test]
+fn unload_reload_returns_to_the_hydrostatic_state_and_shears_again() {
+    let w = &shared().world;
+    let l = loading(w, 2000);
+    let rate = 1e-6 / w.params.dt;
+    let stages = unload_reload(1, SIGMA_N, rate, 0.01, 0.015, 2000, &l).unwrap();
+    assert_eq!(stages.len(), 3);
+    let (m, ends) = run_stages(stages);
+    assert!(ends.iter().all(|e| matches!(e.1, test::EndReason::Condition(_))), "{ends:?}");
+    let at_end = |stage: usize| m.iter().rfind(|x| x.stage == stage).unwrap();
+    let (loaded, unloaded, reloaded) = (at_end(0), at_end(1), at_end(2));
+    let ratio = |x: &Measurement| x.stress_inv.sigma_t / x.stress_inv.sigma_n.abs();
+    eprintln!(
+        "unload/reload: sinφ {:.3} → {:.4} → {:.3}; εt {:.4} → {:.4} → {:.4}",
+        ratio(loaded), ratio(unloaded), ratio(reloaded),
+        loaded.strain_inv.eps_t, unloaded.strain_inv.eps_t, reloaded.strain_inv.eps_t
+    );
+    assert!(ratio(loaded) > 0.2);
+    assert!(ratio(unloaded) < 0.02, "back to σ = σn·I");
+    assert!((unloaded.stress_inv.sigma_n - SIGMA_N).abs() < 0.01 * SIGMA_N.abs());
+    assert!(unloaded.strain_inv.eps_t < loaded.strain_inv.eps_t, "unloading recovers some strain");
+    assert!(reloaded.strain_inv.eps_t >= 0.015 && ratio(reloaded) > 0.2);
+}
+
+#[test]
+fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
+    let w = &shared().world;
+    let l = loading(w, 2000);
+    let rate = 5e-7 / w.params.dt;
+    let (m, _) = run_stages(load_path(2, SIGMA_N, rate, 0.01, &l).unwrap());
+    for x in m.iter().filter(|x| x.strain_inv.eps_t > 0.003) {
+        assert!((x.stress[0][0] - SIGMA_N).abs() < 0.01 * SIGMA_N.abs(), "σ11 {}", x.stress[0][0]);
+        assert!(x.stress[1][1] < x.stress[0][0], "x2 is the most compressive direction");
+        // (3.42), tension positive: the least compressive direction, x1. σ12 is not
+        // controlled in mode 2, so the fabric of a 400-disc sample tilts it a little.
+        let t = x.stress_inv.theta_sigma;
+        assert!(t.min(std::f64::consts::PI - t) < 0.15, "θσ {t}");
+    }
+    let k0 = 1.5;
+    let s11 = 2.0 * SIGMA_N / (1.0 + k0);
+    let (m, ends) = run_stages(vec![servo_to(s11, k0 * s11, 2000, 0.005, 0.5, &l)]);
+    let x = m.last().unwrap();
+    eprintln!("K0 servo: σ22/σ11 = {:.4} after {ends:?}", x.stress[1][1] / x.stress[0][0]);
+    assert!(matches!(ends[0].1, test::EndReason::Condition(0)));
+    assert!((x.stress[1][1] / x.stress[0][0] - k0).abs() < 0.015);
 }
