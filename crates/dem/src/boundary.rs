@@ -4,11 +4,11 @@
 //!
 //! The hull is found by Andrew's monotone chain. The x-order of the centres is kept between
 //! updates and re-sorted by insertion sort, which is O(N) for the nearly sorted order a
-//! quasi-static sample keeps, so an update costs O(N) and is cheap next to a cycle (measured by
-//! the `hull_update_cost` test in `tests/apparatus.rs`: a few percent of one cycle for 400
-//! discs). The apparatus (see [`crate::control`]) refreshes the hull every few cycles (its
-//! `hull_every`) and at every measurement: discs move ~1e-5 of a radius per cycle in a
-//! quasi-static test, so a disc that crosses a side is picked up a few cycles late at most.
+//! quasi-static sample keeps, so an update costs O(N). Measured (test
+//! `hull_update_is_cheap_next_to_a_cycle`, 400 discs): an update costs 0.4–0.8 of one cycle,
+//! so the apparatus refreshes the hull every `update_every` = 10 cycles (4–8% overhead) and
+//! at every measurement, not every cycle. Discs move ~1e-5 of a radius per cycle in a
+//! quasi-static test, so a disc that crosses a side joins the boundary at most 10 cycles late.
 //!
 //! Polygon vertices are counter-clockwise; the outward normal of side a→b is
 //! (b − a) rotated by −90°, i.e. (dy, −dx)/|b − a|.

@@ -144,7 +144,8 @@ pub struct SampleReport {
     pub gamma0: f64,
     /// Solid fraction after geometric pre-compaction (discs' area over the hull's).
     pub solid_fraction_geometric: f64,
-    /// Cycles of each compaction stage and why it ended.
+    /// Cycles of each compaction stage and why it ended (a re-run of the last two stages,
+    /// when the relaxed stress was off by more than 2%, adds entries).
     pub stage_cycles: Vec<u64>,
     pub stage_ends: Vec<crate::test::EndReason>,
     /// The final measurement.
@@ -483,8 +484,30 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
             Event::Progress => {}
         }
     }
-    let final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
-    let TestRun { world, apparatus, .. } = run;
+    let mut final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+    let TestRun { mut world, mut apparatus, .. } = run;
+    // A sample still creeping when the friction stage ended loses stress when the boundary
+    // is frozen (measured: 40% for 4000 discs). Servo and relax again until the relaxed
+    // stress is within 2% of the target (at most 4 more rounds).
+    let last_two = compaction_stages(spec, world.params.dt).split_off(2);
+    for _ in 0..4 {
+        let off = (final_state.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0)).abs()
+            .max((final_state.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs());
+        if off < 0.02 * spec.sigma_n.abs() {
+            break;
+        }
+        let mut rerun = TestRun::new(world, apparatus, last_two.clone(), vec![])?;
+        rerun.run_to_end(|e| {
+            if let Event::Extract(m) = e {
+                final_state = (**m).clone();
+            }
+            if let Event::StageDone { reason, .. } = e {
+                stage_ends.push(*reason);
+            }
+        })?;
+        stage_cycles.push(rerun.stage_cycles);
+        TestRun { world, apparatus, .. } = rerun;
+    }
     let p = packing(&world, &apparatus.boundary);
     Ok(Sample {
         report: SampleReport {

@@ -178,9 +178,11 @@ pub struct Loading {
     pub damping: Option<f64>,
 }
 
-/// A servo gain that holds a stress of magnitude `sigma` on discs of stiffness `kn_r` well at
-/// time step `dt`: g Δt = 0.05 |σ| / (kn·r) strain per cycle at 100% error (measured: holds σn
-/// within 0.1% under pure shear at ε̇Δt ~ 1e-7 without oscillation; see tests/apparatus.rs).
+/// A servo gain for holding a stress of magnitude `sigma` on discs of stiffness `kn_r` at
+/// time step `dt`: g Δt = 0.05 |σ| / (kn·r), i.e. 2.7e-6 strain per cycle at 100% error for
+/// the thesis's values. Measured with responsive boundary discs, integral time 1000 cycles
+/// and α = 0.03·2/Δt_crit: σn stays within 0.6% of −2.0e6 at every extract of a pure-shear
+/// test to εt = 10% at ε̇t Δt = 5e-7 (400 and 1000 discs), without oscillation.
 pub fn suggested_gain(sigma: f64, kn_r: f64, dt: f64) -> f64 {
     0.05 * sigma.abs() / kn_r / dt
 }

@@ -488,3 +488,23 @@ fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
     assert!(matches!(ends[0].1, test::EndReason::Condition(0)));
     assert!((x.stress[1][1] / x.stress[0][0] - k0).abs() < 0.015);
 }
+
+#[test]
+fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
+    let w = &shared().world;
+    let mut l = loading(w, 0);
+    // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at once.
+    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Stop });
+    let rate = 1e-6 / w.params.dt;
+    let s = shared().clone();
+    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let r = run.run_to_end(|_| {}).unwrap();
+    assert_eq!(r, test::FinishReason::Dynamic { stage: 0 });
+    assert!(run.stage_cycles < 1000, "stopped early: {}", run.stage_cycles);
+    assert_eq!(run.advance(10).unwrap(), Event::Finished(r), "finished stays finished");
+    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Fail });
+    let s = shared().clone();
+    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let e = run.run_to_end(|_| {}).unwrap_err();
+    assert!(matches!(e, test::TestError::Dynamic { .. }) && e.to_string().contains("became dynamic"), "{e}");
+}
