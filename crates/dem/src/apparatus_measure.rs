@@ -6,6 +6,9 @@
 //! loaded contacts count for coordination, contact density, contact length and the contact
 //! vectors handed to fabric analysis. Every loaded contact gives two contact vectors (θ and θ+π).
 //!
+//! These functions read the world's contacts, whose pair constants are derived data: a world
+//! just deserialised must be `prepare()`d first ([`crate::test::TestRun`] does this).
+//!
 //! Index order: the applied strain rate of (4.20) is v_i = ε̇_ij x_j, while the strain of (4.17)
 //! integrates Δu_j e_i over the boundary, i.e. ε_ij = ∂u_j/∂x_i. The two agree on the symmetric
 //! part; for the rotation εw = ε21 − ε12 of (4.18) a counter-clockwise rigid rotation by ω gives

@@ -400,7 +400,8 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
         ),
         stage(
             "hydrostatic servo (μ = 0)",
-            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain, integral_cycles: 1000, motion },
+            // Frictionless compaction tolerates a 3× faster servo (measured: no overshoot).
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: 1000, motion },
             vec![EndCondition::Compacted { tol: 0.01, window: 3, void_tol: 1e-3 }],
             0.0,
         ),
@@ -417,7 +418,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
                 integral_cycles: 1000,
                 motion,
             },
-            vec![EndCondition::Compacted { tol: 0.005, window: 3, void_tol: 5e-4 }],
+            vec![EndCondition::Compacted { tol: 0.005, window: 3, void_tol: 1e-3 }],
             spec.mu,
         ),
         Stage {
