@@ -392,7 +392,7 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     loop {
         let e = b.advance(777).unwrap();
         calls += 1;
-        if calls % 5 == 0 && std::env::var_os("NO_ROUNDTRIP").is_none() {
+        if calls % 5 == 0 {
             let bytes = postcard::to_allocvec(&b).unwrap();
             b = postcard::from_bytes(&bytes).unwrap();
         }
@@ -507,4 +507,30 @@ fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
     let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
     let e = run.run_to_end(|_| {}).unwrap_err();
     assert!(matches!(e, test::TestError::Dynamic { .. }) && e.to_string().contains("became dynamic"), "{e}");
+}
+
+#[test]
+fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
+    let w = &shared().world;
+    let l = loading(w, 1000);
+    let rate = 1e-6 / w.params.dt;
+    let steady = |tol: f64| {
+        let mut st = pure_shear(SIGMA_N, rate, 0.008, &l);
+        st.until.push(EndCondition::SteadyState(SteadyRule {
+            window: 3,
+            gamma_tol: tol,
+            void_tol: tol,
+            a_tol: tol,
+            sin_phi_tol: tol,
+        }));
+        st
+    };
+    // Any window is flat within 10: the stage ends at its third extract, by rule 1.
+    let (m, ends) = run_stages(vec![steady(10.0)]);
+    assert_eq!(ends, vec![(0, test::EndReason::Condition(1))]);
+    assert_eq!(m.len(), 3);
+    // No real window is flat within 1e-12: the strain limit ends the stage.
+    let (m, ends) = run_stages(vec![steady(1e-12)]);
+    assert_eq!(ends, vec![(0, test::EndReason::Condition(0))]);
+    assert!(m.last().unwrap().strain_inv.eps_t >= 0.008);
 }
