@@ -323,11 +323,12 @@ fn the_boundary_layer_difference_shrinks_with_sample_size() {
     assert!(d1000 < 0.6 * d200, "200 discs {d200:.4}, 1000 discs {d1000:.4}");
 }
 
-/// Does the 3% agreement of METHOD §4 come with a few thousand discs? Measured: no — a
-/// 4000-disc sample made by `prepare` gave 15% (the boundary-only compaction leaves the rim
-/// more stressed than the core at this size), so this stays an open item.
+/// Does the 3% agreement of METHOD §4 come with a few thousand discs? Measured: no. A
+/// 4000-disc sample made by `prepare` (about 2 minutes) gave 15%, and its stress fell from
+/// −2.0e6 to −1.23e6 when the boundary was frozen for the final relaxation (1000 discs:
+/// 0.3%), so large samples are not yet prepared in a static state: an open item.
 #[test]
-#[ignore = "slow (about a minute): cargo test --release -p disco-dem --test apparatus -- --ignored"]
+#[ignore = "slow (about 2 minutes) and failing: cargo test --release -p disco-dem --test apparatus -- --ignored"]
 fn boundary_layer_is_under_three_percent_for_a_large_sample() {
     let s = prepare(&spec(4000, 0.5, 3)).unwrap();
     eprintln!("4000 discs: stages {:?} {:?}", s.report.stage_cycles, s.report.stage_ends);
