@@ -9,13 +9,17 @@
 //!    toward the centre by at most a fifth of its radius, stopping short of the first disc it
 //!    would touch; a blocked disc slides along the blocker's tangent if that still brings it
 //!    closer. Nothing ever overlaps. Passes stop when the discs barely move.
-//! 3. **DEM compaction with the apparatus** ([`crate::control`]), three stages of a
-//!    [`TestRun`]: mode 1 constant-rate isotropic compaction with μ = 0 until |σn| reaches 20%
-//!    of the target; mode 3 hydrostatic servo to σn with μ = 0 until within 1% and the
-//!    out-of-balance ratio is under 2e-2 (frictionless packings near jamming relax very
-//!    slowly, so this stage stops at a loose balance); then the test's friction with servos on
-//!    σ11, σ22 (and σ12 = 0) — σ11 = σ22 = σn, or for an anisotropic sample σ22/σ11 = K0 with
-//!    mean stress σn — until within 0.5% and the out-of-balance ratio is under 5e-3.
+//! 3. **DEM compaction with the apparatus** ([`crate::control`], responsive boundary discs),
+//!    stages of a [`TestRun`]: mode 1 constant-rate isotropic compaction with μ = 0 until
+//!    |σn| reaches 30% of the target; mode 3 hydrostatic servo to σn with μ = 0 (3× the
+//!    suggested gain) until within 1% with the void ratio settled (range < 1e-3 over three
+//!    extracts spaced 2000·√(N/400) cycles; frictionless packings near jamming relax very
+//!    slowly, so this stage stops at a loose balance); then the test's friction with servos
+//!    on σ11, σ22 and σ12 = 0 — σ11 = σ22 = σn, or for an anisotropic sample σ22/σ11 = K0
+//!    with mean stress σn — until within 0.5% with the void ratio settled; finally the
+//!    boundary is frozen and the sample relaxed (10× damping) to an out-of-balance ratio
+//!    under 5e-3. If the relaxation cost more than 2% of the target stress (the sample was
+//!    still creeping), the last two stages are repeated, at most 4 times.
 //!
 //! Seeded and reproducible: the same spec gives the bit-identical sample.
 //! Units: thesis dimensionless values; stresses tension positive.
@@ -380,12 +384,16 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     let approach = -1e-5 / dt;
     let s11 = 2.0 * sn / (1.0 + spec.k0);
     let s22 = spec.k0 * s11;
+    // Settling is judged over extracts whose spacing grows with the sample's diameter (the
+    // time a disturbance needs to cross it): 2000 cycles for 400 discs.
+    let discs: usize = spec.sizes.iter().map(|s| s.1).sum();
+    let every = (2000.0 * (discs as f64 / 400.0).sqrt().max(1.0)).round() as u64;
     let stage = |name: &str, control: Control, until: Vec<EndCondition>, mu: f64| Stage {
         name: name.into(),
         control,
         until,
         max_cycles: spec.max_cycles,
-        extract_every: 2000,
+        extract_every: every,
         relax: None,
         mu: Some(mu),
         damping: None,
@@ -422,7 +430,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
             spec.mu,
         ),
         Stage {
-            relax: Some(Relax { damping_factor: 10.0, tol: 2e-3, max_cycles: 50_000 }),
+            relax: Some(Relax { damping_factor: 10.0, tol: 5e-3, max_cycles: 50_000 }),
             ..stage(
                 "relaxation (boundary frozen)",
                 Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion },
