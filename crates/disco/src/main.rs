@@ -5,6 +5,9 @@ mod cmd_campaign;
 mod cmd_fabric;
 
 use std::path::PathBuf;
+use std::sync::Arc;
+
+use disco_runner::PhysicsExecutor;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +39,33 @@ enum Cmd {
         campaign: PathBuf,
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_campaign::Format,
+    },
+    /// Run every job of a campaign to completion in the foreground, results into DB.
+    /// Re-running continues interrupted jobs from their checkpoints and skips finished ones.
+    Run {
+        campaign: PathBuf,
+        #[arg(long)]
+        db: PathBuf,
+        /// Parallel jobs (default: the number of cores).
+        #[arg(long)]
+        workers: Option<usize>,
+        #[arg(long, value_enum)]
+        fidelity: Option<cmd_campaign::FidelityArg>,
+        /// Seconds between checkpoints of a running job (default 60).
+        #[arg(long)]
+        checkpoint_secs: Option<f64>,
+        /// Re-queue the campaign's failed jobs first.
+        #[arg(long)]
+        retry_failed: bool,
+    },
+    /// Run queued and interrupted jobs of a database until SIGINT/SIGTERM.
+    Daemon {
+        #[arg(long)]
+        db: PathBuf,
+        #[arg(long)]
+        workers: Option<usize>,
+        #[arg(long)]
+        checkpoint_secs: Option<f64>,
     },
     /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated).
     Submit {
@@ -103,6 +133,18 @@ fn main() -> anyhow::Result<()> {
             cmd_bench::run(discs, cycles, threads, seed, format)
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
+        Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed } => cmd_campaign::run(
+            &campaign,
+            &db,
+            workers,
+            fidelity,
+            checkpoint_secs,
+            retry_failed,
+            Arc::new(PhysicsExecutor),
+        ),
+        Cmd::Daemon { db, workers, checkpoint_secs } => {
+            cmd_campaign::daemon(&db, workers, checkpoint_secs, Arc::new(PhysicsExecutor))
+        }
         Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
         Cmd::Submit { campaign, db } => cmd_campaign::submit(&campaign, &db),
         Cmd::Status { db, format } => cmd_campaign::status(&db, format),

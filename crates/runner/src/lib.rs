@@ -14,6 +14,7 @@
 
 pub mod campaign;
 pub mod checkpoint;
+pub mod execute;
 pub mod executor;
 pub mod fsguard;
 pub mod identity;
@@ -27,6 +28,7 @@ pub mod summary;
 pub mod table;
 
 pub use campaign::{Campaign, CampaignError};
+pub use execute::PhysicsExecutor;
 pub use executor::{Executor, JobError, JobSink};
 pub use results::{Extract, Histogram, JobSummary, StageEvent};
 pub use spec::{EndSpec, ExtractSpec, Fidelity, JobSpec, MaterialSpec, SampleSpec, ServoSpec, StageSpec, StrainRate};

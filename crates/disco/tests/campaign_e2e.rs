@@ -1,0 +1,188 @@
+//! Campaigns end to end through the `disco` program: interrupted runs resume bit-identically,
+//! the daemon stops cleanly on SIGTERM, and a numerically failing job does not stop the others.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn bin() -> PathBuf {
+    assert_cmd::cargo::cargo_bin("disco")
+}
+
+/// A small campaign: `jobs` pure-shear jobs on a 200-disc sample, long enough (a few
+/// seconds) to be interrupted.
+fn campaign(dir: &Path, name: &str, mus: &str, extra_path: &str, jobs_extra: &str) -> PathBuf {
+    let f = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &f,
+        format!(
+            r#"
+[campaign]
+name = "{name}"
+seed = 11
+[sample]
+distribution = "thesis-1000"
+discs = 200
+[material]
+kn_r = 3.75e10
+[extract]
+every = 2000
+[load_paths.shear]
+stages = [{{ name = "shear", strain_rate = {{ e12 = 2.0e-7 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n" }}, end = {{ eps_t = 0.02 }} }}]
+{extra_path}
+[[matrix]]
+load_path = "shear"
+mu = [{mus}]
+{jobs_extra}
+"#
+        ),
+    )
+    .unwrap();
+    f
+}
+
+fn disco(args: &[&str]) -> std::process::Output {
+    Command::new(bin()).args(args).output().unwrap()
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = disco(args);
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn statuses(db: &Path) -> Vec<(String, String)> {
+    json(&["status", "--db", s(db), "--format", "json"])
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["job"].as_str().unwrap().to_string(), r["status"].as_str().unwrap().to_string()))
+        .collect()
+}
+
+fn extracts(db: &Path, job: &str) -> Vec<Value> {
+    json(&["query", "--db", s(db), "extracts", "--job", job, "--format", "json"]).as_array().unwrap().clone()
+}
+
+/// Wait until some checkpoint file exists under the database's directory.
+fn wait_for_checkpoint(db: &Path, child: &mut Child) {
+    let dir = PathBuf::from(format!("{}.d/checkpoints", db.display()));
+    let t0 = Instant::now();
+    loop {
+        let found = std::fs::read_dir(&dir).ok().is_some_and(|jobs| {
+            jobs.flatten().any(|j| std::fs::read_dir(j.path()).ok().is_some_and(|mut f| f.next().is_some()))
+        });
+        if found {
+            return;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
+        assert!(t0.elapsed() < Duration::from_secs(120), "no checkpoint within 120 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn integrity_ok(db: &Path) -> bool {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let url = format!("sqlite://{}?mode=ro", db.display());
+        use sqlx::Connection;
+        let mut c = sqlx::SqliteConnection::connect(&url).await.unwrap();
+        let (r,): (String,) = sqlx::query_as("PRAGMA integrity_check").fetch_one(&mut c).await.unwrap();
+        r == "ok"
+    })
+}
+
+#[test]
+fn a_killed_run_resumes_from_its_checkpoint_and_equals_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path(), "resume", "0.5", "", "");
+    let (a, b) = (dir.path().join("a.sqlite"), dir.path().join("b.sqlite"));
+
+    let out = disco(&["run", s(&c), "--db", s(&a), "--workers", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let mut child = Command::new(bin())
+        .args(["run", s(&c), "--db", s(&b), "--workers", "1", "--checkpoint-secs", "0.05"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_checkpoint(&b, &mut child);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let (job, state) = statuses(&b).remove(0);
+    assert_ne!(state, "done", "the kill came after the job had finished");
+    let partial = extracts(&b, &job).len();
+
+    let out = disco(&["run", s(&c), "--db", s(&b), "--workers", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(statuses(&b), vec![(job.clone(), "done".to_string())]);
+    let (ea, eb) = (extracts(&a, &job), extracts(&b, &job));
+    assert!(ea.len() > partial, "the resumed run added extracts ({partial} before)");
+    assert_eq!(ea, eb, "extracts of the resumed run equal the uninterrupted run's, bit for bit");
+    let cycles: Vec<u64> = eb.iter().map(|r| r["cycle"].as_u64().unwrap()).collect();
+    assert!(cycles.windows(2).all(|w| w[0] < w[1]), "no duplicated or unordered extracts");
+    assert!(integrity_ok(&b));
+
+    // Re-running a finished campaign repeats nothing.
+    let out = disco(&["run", s(&c), "--db", s(&b)]);
+    assert!(out.status.success());
+    assert_eq!(extracts(&b, &job), eb);
+}
+
+#[test]
+fn sigterm_stops_the_daemon_cleanly_and_a_new_daemon_finishes_the_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path(), "daemon", "0.25", "", "");
+    let db = dir.path().join("d.sqlite");
+    let out = disco(&["submit", s(&c), "--db", s(&db)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(statuses(&db)[0].1, "queued");
+
+    let mut d = Command::new(bin())
+        .args(["daemon", "--db", s(&db), "--workers", "1", "--checkpoint-secs", "0.05"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_checkpoint(&db, &mut d);
+    let kill = Command::new("kill").args(["-TERM", &d.id().to_string()]).status().unwrap();
+    assert!(kill.success());
+    let code = d.wait().unwrap();
+    assert!(code.success(), "daemon exit status {code:?}");
+    assert_eq!(statuses(&db)[0].1, "interrupted");
+
+    let mut d2 = Command::new(bin()).args(["daemon", "--db", s(&db), "--workers", "1"]).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    while statuses(&db)[0].1 != "done" {
+        assert!(t0.elapsed() < Duration::from_secs(120), "second daemon did not finish the job");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    Command::new("kill").args(["-TERM", &d2.id().to_string()]).status().unwrap();
+    assert!(d2.wait().unwrap().success());
+    assert!(integrity_ok(&db));
+}
+
+#[test]
+fn a_job_that_blows_up_fails_with_its_error_and_the_others_finish() {
+    let dir = tempfile::tempdir().unwrap();
+    // A load path sheared at an absurd rate (10% strain per cycle) must fail numerically.
+    let blow = r#"[load_paths.violent]
+stages = [{ name = "violent", strain_rate = { e12 = 0.05 }, servo = { s11 = "sigma_n", s22 = "sigma_n" }, end = { eps_t = 0.5 }, stop_if_dynamic = false }]"#;
+    let c = campaign(dir.path(), "blowup", "0.5", blow, "[[job]]\ntest = \"violent\"\nload_path = \"violent\"\nmu = 0.5");
+    let db = dir.path().join("f.sqlite");
+    let out = disco(&["run", s(&c), "--db", s(&db), "--workers", "2"]);
+    assert!(!out.status.success(), "a failed job makes `disco run` exit non-zero");
+    let rows = json(&["status", "--db", s(&db), "--format", "json"]);
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let failed: Vec<&Value> = rows.iter().filter(|r| r["status"] == "failed").collect();
+    let done: Vec<&Value> = rows.iter().filter(|r| r["status"] == "done").collect();
+    assert_eq!((failed.len(), done.len()), (1, 1), "{rows:?}");
+    let err = failed[0]["error"].as_str().unwrap();
+    assert!(err.contains("cycle"), "the error names the cycle: {err}");
+}

@@ -1,0 +1,439 @@
+//! The physics executor: a [`JobSpec`] becomes a prepared sample and a `disco_dem` test, run
+//! in slices between which it checkpoints; every extract carries the fabric and force
+//! anisotropy analysis of `disco_fabric`.
+//!
+//! Rates and cycle counts. Campaign strain rates are strain per cycle at the standard time
+//! step (0.2 of the critical step (4.15)) of soft discs; `cycles_scale` (e.g. √10 for stiff
+//! discs) divides them, and the fidelity changes the time step and the loading rate. So the
+//! physical rate per unit time of a stage is
+//!   ε̇ = rate / (0.2 Δt_crit) / cycles_scale × fidelity.rate_factor,
+//! and every cycle count (end conditions, ramps, extract intervals) is multiplied by
+//!   (0.2 / fidelity.frac) × cycles_scale / fidelity.rate_factor,
+//! so a stage covers the same strain, with the same number of extracts, at every fidelity.
+//!
+//! Determinism: the whole test state (`TestRun`: world, apparatus, stage position, pending
+//! events) plus the extracts kept for the summary is the checkpoint; the test does not depend
+//! on how its cycles are sliced, so a resumed job equals an uninterrupted one bit for bit.
+
+use serde::{Deserialize, Serialize};
+
+use disco_dem::apparatus_measure::{Measurement, contact_vectors};
+use disco_dem::control::BoundaryMotion;
+use disco_dem::sample::{self, Sample};
+use disco_dem::servo::{Component, Servo};
+use disco_dem::stage::{EndCondition, Relax, Stage, SteadyRule, suggested_gain};
+use disco_dem::test::{EndReason, Event, FinishReason, TestRun};
+use disco_dem::{control::Control, sizes};
+use disco_fabric::ContactVector;
+
+use crate::executor::{Executor, JobError, JobSink};
+use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::spec::{Fidelity, JobSpec, StageSpec};
+use crate::summary::summarise;
+
+/// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
+const SLICE: u64 = 500;
+/// Time-step fraction the campaign's per-cycle rates refer to.
+const FRAC_STANDARD: f64 = 0.2;
+/// Default disc density (thesis units).
+const DENSITY: f64 = 1.0;
+/// Global damping while loading, as a fraction of 2/Δt_crit (measured in the apparatus tests:
+/// holds σn within 0.5% under pure shear; 0.01 let it stray 1.06%, 0.1 0.9%).
+const LOADING_DAMPING: f64 = 0.03;
+/// Servo integral time, cycles.
+const SERVO_INTEGRAL_CYCLES: u64 = 1000;
+/// "Became dynamic" (METHOD §4: DISC stopped such tests): at an extract, the largest
+/// out-of-balance force of an interior disc is above half the largest contact force. Judged at
+/// extracts, not every control update, so the transient of a stage's first cycles (a new
+/// boundary velocity field) does not count.
+const DYNAMIC_RATIO: f64 = 0.5;
+/// Stage cycle cap when the campaign gives none.
+const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
+
+/// What a fidelity level means.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FidelityPlan {
+    /// Δt as a fraction of the critical step (4.15).
+    pub frac: f64,
+    /// Multiplier on the loading rate (2 = twice as fast, half the cycles).
+    pub rate_factor: f64,
+}
+
+impl FidelityPlan {
+    pub fn of(f: Fidelity) -> Self {
+        match f {
+            Fidelity::Draft => FidelityPlan { frac: 0.25, rate_factor: 2.0 },
+            Fidelity::Standard => FidelityPlan { frac: FRAC_STANDARD, rate_factor: 1.0 },
+            Fidelity::Reference => FidelityPlan { frac: 0.1, rate_factor: 0.5 },
+        }
+    }
+}
+
+/// The executor state that is checkpointed.
+#[derive(Serialize, Deserialize)]
+struct State {
+    run: TestRun,
+    /// Extracts so far (for the summary at the end).
+    extracts: Vec<Extract>,
+    /// Cycle at which the current stage started.
+    stage_start: u64,
+    /// Best estimate of the job's total cycles.
+    cycles_total: u64,
+}
+
+/// Runs jobs with the disco DEM engine.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct PhysicsExecutor;
+
+fn fatal(e: impl std::fmt::Display) -> JobError {
+    JobError::Fatal(e.to_string())
+}
+
+/// Size distribution of a job's sample.
+fn sizes_of(job: &JobSpec) -> Result<Vec<(f64, usize)>, JobError> {
+    let s = &job.sample;
+    let rows = if let Some(r) = &s.radii {
+        r.iter().map(|c| (c.r, c.n as usize)).collect()
+    } else if let Some(p) = &s.path {
+        let text = std::fs::read_to_string(p).map_err(|e| fatal(format!("{}: {e}", p.display())))?;
+        sizes::parse(&text).map_err(|e| fatal(format!("{}: {e}", p.display())))?
+    } else {
+        sizes::named(&s.source).map_err(fatal)?
+    };
+    Ok(match s.discs {
+        Some(n) => sizes::scaled(&rows, n as usize),
+        None => rows,
+    })
+}
+
+fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
+    let plan = FidelityPlan::of(job.fidelity);
+    let mut spec = sample::SampleSpec::thesis(sizes_of(job)?, job.material.mu, job.sample.seed);
+    spec.density = job.material.density.unwrap_or(DENSITY);
+    spec.kn_r = job.material.kn_r;
+    spec.ks_over_kn = job.material.ks_over_kn;
+    spec.sigma_n = job.sample.sigma_n;
+    spec.k0 = job.sample.k0;
+    spec.time_step_fraction = plan.frac;
+    spec.validate().map_err(fatal)?;
+    Ok(spec)
+}
+
+/// Prepared sample of a job, shared through the store by jobs with the same key (sample,
+/// material, fidelity and μ: the last compaction stage runs at the test's friction).
+fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
+    let spec = sample_spec(job)?;
+    let key = format!("{}-mu{}", job.sample_key(), job.material.mu);
+    let bytes = sink.sample(&key, &mut || {
+        let s = sample::prepare(&spec).map_err(fatal)?;
+        tracing::info!(e0 = s.report.e0, gamma0 = s.report.gamma0, "prepared sample");
+        postcard::to_stdvec(&s).map_err(fatal)
+    })?;
+    postcard::from_bytes(&bytes).map_err(|e| JobError::Retryable(format!("stored sample is unreadable: {e}")))
+}
+
+/// The dem stage for one campaign stage.
+fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
+    let plan = FidelityPlan::of(job.fidelity);
+    let scale = job.cycles_scale.max(f64::MIN_POSITIVE);
+    let per_time = plan.rate_factor / (dt_standard * scale);
+    let cycles = |n: u64| ((n as f64) * (FRAC_STANDARD / plan.frac) * scale / plan.rate_factor).round().max(1.0) as u64;
+    let r = st.strain_rate;
+    let rate = [[r.e11 * per_time, r.e12 * per_time], [r.e12 * per_time, r.e22 * per_time]];
+    let mut servos = Vec::new();
+    let mut gain = suggested_gain(job.sample.sigma_n, job.material.kn_r, dt);
+    if let Some(s) = &st.servo {
+        let ramp = s.ramp_cycles.map(cycles);
+        let servo = |c: Component, t: f64| match ramp {
+            Some(n) if n > 0 => Servo::ramp(c, t, n),
+            _ => Servo::hold(c, t),
+        };
+        for (c, t) in [(Component::S11, s.s11), (Component::S22, s.s22), (Component::S12, s.s12), (Component::Mean, s.mean)] {
+            if let Some(t) = t {
+                servos.push(servo(c, t));
+            }
+        }
+        if let Some(g) = s.gain {
+            // Campaign gains are per cycle at the standard step, like the rates.
+            gain = g * per_time;
+        }
+    }
+    let mut until = Vec::new();
+    let e = st.end;
+    if let Some(x) = e.eps_t {
+        until.push(EndCondition::DeviatoricStrain(x));
+    }
+    if let Some(x) = e.d_eps_t {
+        until.push(EndCondition::StageDeviatoricStrain(x));
+    }
+    if let Some(n) = e.cycles {
+        until.push(EndCondition::Cycles(cycles(n)));
+    }
+    if e.steady_state {
+        until.push(EndCondition::SteadyState(SteadyRule::default()));
+    }
+    if e.servo_reached {
+        until.push(EndCondition::StressReached { tol: 0.01 });
+    }
+    let max_cycles = e.max_cycles.map(cycles).unwrap_or(DEFAULT_MAX_CYCLES);
+    if until.is_empty() {
+        // Only a cycle cap was given: the stage runs to it.
+        until.push(EndCondition::Cycles(max_cycles));
+    }
+    let every = st.extract_every.or(job.extract.every).unwrap_or(2000);
+    Stage {
+        name: st.name.clone(),
+        control: Control {
+            rate,
+            servos,
+            gain,
+            integral_cycles: cycles(SERVO_INTEGRAL_CYCLES),
+            // Measured (400 discs, μ = 0.5, pure shear): with boundary discs that respond to
+            // their own forces (DISC's mode) the out-of-balance ratio stayed at 0.1–0.9 and the
+            // stress ratio at εt = 0.4% was 0.36 at 1e-6 εt/cycle but 0.22 at 2e-7 (rate
+            // dependent); with prescribed boundary velocities it is 0.001–0.01 (quasi-static
+            // without relaxation) and 0.451 vs 0.446 (rate independent).
+            motion: BoundaryMotion::Prescribed,
+        },
+        until,
+        max_cycles,
+        extract_every: cycles(every),
+        relax: (st.relax || job.extract.relax).then(Relax::default),
+        mu: st.mu,
+        damping: Some(LOADING_DAMPING),
+        dynamic: None,
+    }
+}
+
+/// Rough cycle estimate of a stage (for progress and ETA only).
+fn estimate(st: &Stage) -> u64 {
+    let rate_t = {
+        let r = st.control.rate;
+        ((r[0][0] - r[1][1]).powi(2) + (r[0][1] + r[1][0]).powi(2)).sqrt()
+    };
+    let by = st.until.iter().filter_map(|u| match *u {
+        EndCondition::Cycles(n) => Some(n),
+        EndCondition::DeviatoricStrain(x) | EndCondition::StageDeviatoricStrain(x) if rate_t > 0.0 => None.or(Some(x / rate_t)).map(|t| t as u64),
+        _ => None,
+    });
+    by.min().unwrap_or(20_000).min(st.max_cycles)
+}
+
+fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
+    if job.stages.is_empty() {
+        return Err(fatal("the job has no stages"));
+    }
+    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink)?;
+    for t in &mut world.types {
+        t.mu = job.material.mu;
+        t.cohesion = job.material.cohesion;
+    }
+    world.params.beta = job.material.beta.unwrap_or(0.0);
+    world.invalidate();
+    let (crit, _) = world.critical_time_step();
+    let dt_standard = FRAC_STANDARD * crit;
+    let dt = world.params.dt;
+    let mut stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
+    for s in &mut stages {
+        // dt-dependent quantities were computed with the world's Δt; per-time rates too.
+        s.validate().map_err(fatal)?;
+    }
+    let cycles_total = stages.iter().map(estimate).sum::<u64>().max(1);
+    let start = world.cycle;
+    let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
+    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
+}
+
+fn opt(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+/// One extract row and its histogram from a measurement and the contacts it was taken on.
+fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<Histogram>) {
+    let mut e = Extract {
+        cycle: m.cycle,
+        stage: m.stage as u32,
+        eps_n: opt(m.strain_inv.eps_n),
+        eps_t: opt(m.strain_inv.eps_t),
+        eps_w: opt(m.strain_inv.eps_w),
+        sigma_11: opt(m.stress[0][0]),
+        sigma_22: opt(m.stress[1][1]),
+        sigma_12: opt(m.stress[0][1]),
+        sigma_n: opt(m.stress_inv.sigma_n),
+        sigma_t: opt(m.stress_inv.sigma_t),
+        theta_sigma: opt(m.stress_inv.theta_sigma),
+        gamma: opt(m.packing.gamma),
+        m_v: opt(m.packing.m_v),
+        void_ratio: opt(m.packing.void_ratio),
+        l0: opt(m.packing.l0),
+        max_unbalanced_ratio: opt(m.balance.ratio),
+        quasi_static: Some(m.balance.quasi_static),
+        ..Default::default()
+    };
+    let vectors: Vec<ContactVector> = contact_vectors(&run.world, &run.apparatus.boundary)
+        .iter()
+        .map(|c| ContactVector {
+            nx: c.nx,
+            ny: c.ny,
+            nz: None,
+            f_n: c.fn_,
+            f_t: c.ft,
+            l: c.l,
+            disc: Some(c.disc as u64),
+            other: Some(c.other as u64),
+        })
+        .collect();
+    let mut hist = Vec::new();
+    match disco_fabric::analyse(&vectors, bins, Some(m.packing.volume)) {
+        Ok(a) => {
+            e.f_n0 = opt(a.f_n0);
+            e.a = opt(a.a);
+            e.theta_a = opt(a.theta_a);
+            e.b = opt(a.b);
+            e.theta_b = opt(a.theta_b);
+            e.a_n = opt(a.a_n);
+            e.theta_f = opt(a.theta_f);
+            e.a_t = opt(a.a_t);
+            e.theta_t = opt(a.theta_t);
+            e.a_w = opt(a.a_w);
+            if let Some(p) = &a.prediction {
+                e.sigma_n_pred = opt(p.sigma_n_pred);
+                e.sigma_t_pred = opt(p.sigma_t_pred);
+                e.a_sigma_pred = opt(p.a_sigma_pred);
+                e.sigma_n_hist = opt(p.sigma_n_hist);
+                e.sigma_t_hist = opt(p.sigma_t_hist);
+            }
+            if let Some(c) = a.compare(&m.stress) {
+                e.err_sigma_n_pct = opt(c.err_sigma_n_pct);
+                e.err_sigma_t_pct = opt(c.err_sigma_t_pct);
+                e.err_a_sigma_pct = opt(c.err_a_sigma_pct);
+            }
+            hist = a
+                .histogram
+                .bins
+                .iter()
+                .enumerate()
+                .map(|(k, b)| Histogram {
+                    bin: k as u32,
+                    theta: b.theta,
+                    count: b.count as u64,
+                    fn_mean: b.f_n,
+                    ft_mean: b.f_t,
+                    l_mean: b.l,
+                })
+                .collect();
+        }
+        Err(err) => tracing::warn!(cycle = m.cycle, %err, "no fabric analysis at this extract"),
+    }
+    (e, hist)
+}
+
+fn stage_name(run: &TestRun, k: usize) -> String {
+    run.stages.get(k).map_or_else(String::new, |s| s.name.clone())
+}
+
+fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
+    match r {
+        EndReason::Condition(k) => match run.stages.get(stage).and_then(|s| s.until.get(k)) {
+            Some(EndCondition::Cycles(_)) => "cycles".into(),
+            Some(EndCondition::DeviatoricStrain(_)) => "eps_t".into(),
+            Some(EndCondition::StageDeviatoricStrain(_)) => "d_eps_t".into(),
+            Some(EndCondition::SteadyState(_)) => "steady_state".into(),
+            Some(EndCondition::StressReached { .. }) | Some(EndCondition::Equilibrium { .. }) => "servo_reached".into(),
+            Some(other) => format!("{other:?}"),
+            None => "condition".into(),
+        },
+        EndReason::CycleLimit => "max_cycles".into(),
+        EndReason::Dynamic => "dynamic".into(),
+    }
+}
+
+impl Executor for PhysicsExecutor {
+    fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
+        let bins = (job.extract.bins as usize).max(1);
+        let mut st: State = match resume {
+            Some(bytes) => {
+                let s: State = postcard::from_bytes(&bytes)
+                    .map_err(|e| JobError::Retryable(format!("checkpoint does not decode: {e}")))?;
+                tracing::info!(cycle = s.run.cycle(), "resumed from checkpoint");
+                s
+            }
+            None => {
+                let s = new_state(job, sink)?;
+                sink.stage(StageEvent {
+                    index: 0,
+                    name: stage_name(&s.run, 0),
+                    start_cycle: s.stage_start,
+                    end_cycle: None,
+                    end_reason: None,
+                });
+                s
+            }
+        };
+        loop {
+            let cycle = st.run.cycle();
+            if sink.should_stop() {
+                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
+                sink.checkpoint(cycle, bytes)?;
+                return Err(JobError::Interrupted);
+            }
+            if sink.wants_checkpoint(cycle) {
+                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
+                sink.checkpoint(cycle, bytes)?;
+            }
+            let ev = st.run.advance(SLICE).map_err(fatal)?;
+            match ev {
+                Event::Progress => {}
+                Event::Extract(m) => {
+                    let (e, h) = extract_row(&st.run, &m, bins);
+                    st.extracts.push(e.clone());
+                    sink.extract(e, h);
+                    let stops = job.stages.get(m.stage).is_some_and(|s| s.stop_if_dynamic);
+                    if stops && m.balance.ratio > DYNAMIC_RATIO {
+                        tracing::warn!(cycle = m.cycle, ratio = m.balance.ratio, "test stopped: the sample became dynamic");
+                        sink.stage(StageEvent {
+                            index: m.stage as u32,
+                            name: stage_name(&st.run, m.stage),
+                            start_cycle: st.stage_start,
+                            end_cycle: Some(m.cycle),
+                            end_reason: Some(format!("dynamic (out-of-balance ratio {:.3})", m.balance.ratio)),
+                        });
+                        break;
+                    }
+                }
+                Event::StageDone { stage, reason } => {
+                    let now = st.run.cycle();
+                    sink.stage(StageEvent {
+                        index: stage as u32,
+                        name: stage_name(&st.run, stage),
+                        start_cycle: st.stage_start,
+                        end_cycle: Some(now),
+                        end_reason: Some(reason_text(&st.run, stage, reason)),
+                    });
+                    st.stage_start = now;
+                    if stage + 1 < st.run.stages.len() && reason != EndReason::Dynamic {
+                        sink.stage(StageEvent {
+                            index: stage as u32 + 1,
+                            name: stage_name(&st.run, stage + 1),
+                            start_cycle: now,
+                            end_cycle: None,
+                            end_reason: None,
+                        });
+                    }
+                }
+                Event::Finished(r) => {
+                    if let FinishReason::Dynamic { stage } = r {
+                        tracing::warn!(stage, "test stopped: the sample became dynamic");
+                    }
+                    break;
+                }
+            }
+            let now = st.run.cycle();
+            st.cycles_total = st.cycles_total.max(now);
+            sink.progress(now, st.cycles_total);
+        }
+        let now = st.run.cycle();
+        sink.progress(now, now);
+        Ok(summarise(&st.extracts))
+    }
+}
