@@ -323,12 +323,13 @@ fn the_boundary_layer_difference_shrinks_with_sample_size() {
     assert!(d1000 < 0.6 * d200, "200 discs {d200:.4}, 1000 discs {d1000:.4}");
 }
 
-/// Does the 3% agreement of METHOD §4 come with a few thousand discs? Measured: no. A
-/// 4000-disc sample made by `prepare` (about 2 minutes) gave 15%, and its stress fell from
-/// −2.0e6 to −1.23e6 when the boundary was frozen for the final relaxation (1000 discs:
-/// 0.3%), so large samples are not yet prepared in a static state: an open item.
+/// Does the 3% agreement of METHOD §4 come with a few thousand discs? Measured: no. The
+/// difference is 22% at 200 discs and 6–7% at 1000, but 8.5% at 4000 (prepared in about
+/// 75 s; its frictionless stage ran into the 200,000-cycle limit), so beyond 1000 discs the
+/// boundary-driven compaction leaves a stress gradient that outweighs the 1/√N boundary
+/// layer: an open item.
 #[test]
-#[ignore = "slow (about 2 minutes) and failing: cargo test --release -p disco-dem --test apparatus -- --ignored"]
+#[ignore = "slow (75 s) and failing (8.5%): cargo test --release -p disco-dem --test apparatus -- --ignored"]
 fn boundary_layer_is_under_three_percent_for_a_large_sample() {
     let s = prepare(&spec(4000, 0.5, 3)).unwrap();
     eprintln!("4000 discs: stages {:?} {:?}", s.report.stage_cycles, s.report.stage_ends);
