@@ -1,6 +1,7 @@
 //! Times sample preparation and a pure-shear test (load path 1) on the apparatus.
-//! `cargo run --release -p disco-dem --example apparatus_timing -- [discs] [eps_t] [mu] [seed]`
-//! (defaults: 1000 discs of `thesis-1000`, εt = 10%, μ = 0.5, seed 1).
+//! `cargo run --release -p disco-dem --example apparatus_timing -- [discs] [eps_t] [mu] [seed] [sizes]`
+//! (defaults: 1000 discs of `thesis-1000`, εt = 10%, μ = 0.5, seed 1; `sizes` is a shipped
+//! distribution name, scaled to `discs`).
 use std::time::Instant;
 
 use disco_dem::control::BoundaryMotion;
@@ -16,7 +17,7 @@ fn main() {
     let eps_t: f64 = arg(2, "0.1").parse().expect("eps_t");
     let mu: f64 = arg(3, "0.5").parse().expect("mu");
     let seed: u64 = arg(4, "1").parse().expect("seed");
-    let sizes = sizes::scaled(&sizes::named("thesis-1000").expect("shipped"), n);
+    let sizes = sizes::scaled(&sizes::named(&arg(5, "thesis-1000")).expect("shipped distribution"), n);
     let t = Instant::now();
     let s = prepare(&SampleSpec::thesis(sizes, mu, seed)).expect("preparation");
     let r = &s.report;
