@@ -39,7 +39,9 @@ fn main() {
         motion: BoundaryMotion::Responsive,
         extract_every: 10_000,
         max_cycles: 2_000_000,
-        relax: None,
+        // DISCO_RELAX=1: relax (frozen boundary, 10× damping, to a 5% out-of-balance ratio or
+        // 2000 cycles) before every extract, as DISC could.
+        relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::stage::Relax::default()),
         dynamic: None,
         damping: Some(0.03),
     };
@@ -51,7 +53,7 @@ fn main() {
         if let Event::Extract(m) = e {
             worst = worst.max((m.stress_inv.sigma_n + 2.0e6).abs() / 2.0e6);
             println!(
-                "  cycle {} εt {:.4} εn {:.5} σn {:.4e} sinφ {:.3} θσ {:.3} γ {:.3} e {:.4} a {:.3} ratio {:.2e}",
+                "  cycle {} εt {:.4} εn {:.5} σn {:.4e} sinφ {:.3} θσ {:.3} γ {:.3} e {:.4} a {:.3} ratio {:.2e} quasi-static {}",
                 m.cycle,
                 m.strain_inv.eps_t,
                 m.strain_inv.eps_n,
@@ -61,7 +63,8 @@ fn main() {
                 m.packing.gamma,
                 m.packing.void_ratio,
                 m.a,
-                m.balance.ratio
+                m.balance.ratio,
+                m.balance.quasi_static
             );
         }
     })
