@@ -36,7 +36,8 @@ fn main() {
     let l = Loading {
         gain: suggested_gain(-2.0e6, 3.75e10, dt),
         integral_cycles: 1000,
-        motion: BoundaryMotion::Responsive,
+        // DISCO_PRESCRIBED=1: boundary velocities imposed outright instead of DISC's response.
+        motion: if std::env::var_os("DISCO_PRESCRIBED").is_some() { BoundaryMotion::Prescribed } else { BoundaryMotion::Responsive },
         extract_every: 10_000,
         max_cycles: 2_000_000,
         // DISCO_RELAX=1: relax (frozen boundary, 10× damping, to a 5% out-of-balance ratio or

@@ -42,7 +42,13 @@ use crate::world::World;
 pub enum BoundaryMotion {
     /// Velocity from (4.20), then respond to own forces for one step (DISC).
     Responsive,
-    /// Velocity from (4.20) imposed outright (forces do not move boundary discs).
+    /// Velocity from (4.20) imposed outright (forces do not move boundary discs): pure strain
+    /// control, exact for kinematic checks and quasi-static (out-of-balance ratio ~1e-3 under
+    /// shear), but only for small strains. Measured (400 discs, μ = 0.5, pure shear at
+    /// ε̇t Δt = 5e-7): neighbouring boundary discs cannot yield to each other, their overlap
+    /// grows with the compressive strain and the run stops with an overlap error at
+    /// εt ≈ 8.5%; before that the rigidly driven rim raises sin φ to 0.6–0.74, against
+    /// 0.35–0.40 with [`BoundaryMotion::Responsive`]. Use Responsive for tests to 10–20%.
     #[default]
     Prescribed,
 }
