@@ -42,11 +42,13 @@ const DENSITY: f64 = 1.0;
 const LOADING_DAMPING: f64 = 0.03;
 /// Servo integral time, cycles.
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
-/// "Became dynamic" (METHOD §4: DISC stopped such tests): at an extract, the largest
-/// out-of-balance force of an interior disc is above half the largest contact force. Judged at
-/// extracts, not every control update, so the transient of a stage's first cycles (a new
-/// boundary velocity field) does not count.
-const DYNAMIC_RATIO: f64 = 0.5;
+/// "Became dynamic" (METHOD §4: DISC stopped such tests): at [`DYNAMIC_EXTRACTS`] extracts in a
+/// row, the largest out-of-balance force of an interior disc exceeds the largest contact
+/// force. Judged at extracts, not every control update, so a stage's starting transient does
+/// not count; measured on campaigns/pure-shear.toml the ratio runs 0.17–0.74 while shearing
+/// quasi-statically with responsive boundary discs (0.03–0.05 after relaxation).
+const DYNAMIC_RATIO: f64 = 1.0;
+const DYNAMIC_EXTRACTS: u32 = 3;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
 
@@ -79,6 +81,8 @@ struct State {
     stage_start: u64,
     /// Best estimate of the job's total cycles.
     cycles_total: u64,
+    /// Consecutive extracts above the dynamic ratio.
+    dynamic_run: u32,
 }
 
 /// Runs jobs with the disco DEM engine.
@@ -188,12 +192,13 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
             servos,
             gain,
             integral_cycles: cycles(SERVO_INTEGRAL_CYCLES),
-            // Measured (400 discs, μ = 0.5, pure shear): with boundary discs that respond to
-            // their own forces (DISC's mode) the out-of-balance ratio stayed at 0.1–0.9 and the
-            // stress ratio at εt = 0.4% was 0.36 at 1e-6 εt/cycle but 0.22 at 2e-7 (rate
-            // dependent); with prescribed boundary velocities it is 0.001–0.01 (quasi-static
-            // without relaxation) and 0.451 vs 0.446 (rate independent).
-            motion: BoundaryMotion::Prescribed,
+            // DISC's mode: boundary discs get ε̇(x − x_c), then respond to their own forces.
+            // Measured (campaigns/pure-shear.toml, 1000 discs, to εt = 10%): sin φ peaks at
+            // 0.43 and settles at 0.41–0.42 (steady state found), σn within 0.6%, θσ at
+            // 0.78–0.79. Prescribed boundary velocities instead keep the out-of-balance ratio
+            // at 0.001–0.01 but over-constrain the sample: sin φ climbs to 0.63 by εt = 10%
+            // with no steady state (a_n > 1), and 400 discs fail with an overlap error at 8.5%.
+            motion: BoundaryMotion::Responsive,
         },
         until,
         max_cycles,
@@ -241,7 +246,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     let cycles_total = stages.iter().map(estimate).sum::<u64>().max(1);
     let start = world.cycle;
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
-    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
+    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total, dynamic_run: 0 })
 }
 
 fn opt(x: f64) -> Option<f64> {
@@ -389,7 +394,8 @@ impl Executor for PhysicsExecutor {
                     st.extracts.push(e.clone());
                     sink.extract(e, h);
                     let stops = job.stages.get(m.stage).is_some_and(|s| s.stop_if_dynamic);
-                    if stops && m.balance.ratio > DYNAMIC_RATIO {
+                    st.dynamic_run = if m.balance.ratio > DYNAMIC_RATIO { st.dynamic_run + 1 } else { 0 };
+                    if stops && st.dynamic_run >= DYNAMIC_EXTRACTS {
                         tracing::warn!(cycle = m.cycle, ratio = m.balance.ratio, "test stopped: the sample became dynamic");
                         sink.stage(StageEvent {
                             index: m.stage as u32,
