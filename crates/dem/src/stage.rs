@@ -46,6 +46,10 @@ pub enum EndCondition {
     /// Compaction done (checked at extracts): every servo within `tol` of its final target
     /// and the void ratio's range over the last `window` extracts below `void_tol`.
     Compacted { tol: f64, window: usize, void_tol: f64 },
+    /// Never met by the test itself: the caller ends the stage with
+    /// [`crate::test::TestRun::end_stage_external`] (e.g. the runner's steady-state rule,
+    /// which needs the full force-anisotropy analysis).
+    External,
 }
 
 /// Steady-state rule: over the last `window` extracts of the stage, the ranges (max − min) of
@@ -148,6 +152,7 @@ impl Stage {
                 EndCondition::Equilibrium { tol, unbalanced } => tol > 0.0 && unbalanced > 0.0,
                 EndCondition::SteadyState(r) => r.window >= 2,
                 EndCondition::Compacted { tol, window, void_tol } => tol > 0.0 && window >= 2 && void_tol > 0.0,
+                EndCondition::External => true,
             };
             if !ok {
                 return bad(format!("end condition {u:?} is out of range"));

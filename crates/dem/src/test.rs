@@ -301,7 +301,7 @@ impl TestRun {
                     && active.final_error(stress) < tol
                     && balance(&self.world, &self.apparatus.boundary).ratio < unbalanced
             }
-            EndCondition::SteadyState(_) | EndCondition::Compacted { .. } => false,
+            EndCondition::SteadyState(_) | EndCondition::Compacted { .. } | EndCondition::External => false,
         })
     }
 
@@ -379,20 +379,44 @@ impl TestRun {
         }
         self.pending.push_back(Event::Extract(Box::new(m)));
         if let Some(reason) = end {
-            self.pending.push_back(Event::StageDone { stage: self.stage, reason });
-            self.active = None;
-            if reason == EndReason::Dynamic {
-                let r = FinishReason::Dynamic { stage: self.stage };
-                self.stage = self.stages.len();
-                self.finished = Some(r);
-                self.pending.push_back(Event::Finished(r));
-            } else if self.stage + 1 >= self.stages.len() {
-                self.stage = self.stages.len();
-                self.finished = Some(FinishReason::Completed);
-                self.pending.push_back(Event::Finished(FinishReason::Completed));
-            } else {
-                self.stage += 1;
-            }
+            self.close_stage(reason);
         }
+    }
+
+    /// End the current stage for `reason`: queue `StageDone` (and `Finished` after the last
+    /// stage or when it became dynamic) and move on.
+    fn close_stage(&mut self, reason: EndReason) {
+        self.pending.push_back(Event::StageDone { stage: self.stage, reason });
+        self.active = None;
+        if reason == EndReason::Dynamic {
+            let r = FinishReason::Dynamic { stage: self.stage };
+            self.stage = self.stages.len();
+            self.finished = Some(r);
+            self.pending.push_back(Event::Finished(r));
+        } else if self.stage + 1 >= self.stages.len() {
+            self.stage = self.stages.len();
+            self.finished = Some(FinishReason::Completed);
+            self.pending.push_back(Event::Finished(FinishReason::Completed));
+        } else {
+            self.stage += 1;
+        }
+    }
+
+    /// End the running stage now because its end condition `k` — an
+    /// [`EndCondition::External`] — was judged met by the caller on data the test does not
+    /// compute itself (e.g. a steady state that involves the full force-anisotropy analysis).
+    /// Call it between [`TestRun::advance`] calls, normally right after an extract.
+    pub fn end_stage_external(&mut self, k: usize) -> Result<(), DemError> {
+        let ok = self.finished.is_none()
+            && self.stages.get(self.stage).and_then(|s| s.until.get(k)) == Some(&EndCondition::External)
+            && self.phase == Phase::Running;
+        if !ok {
+            return Err(DemError::InvalidSetting(format!(
+                "stage {} has no external end condition {k} to end on (or is not running)",
+                self.stage
+            )));
+        }
+        self.close_stage(EndReason::Condition(k));
+        Ok(())
     }
 }

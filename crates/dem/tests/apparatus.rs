@@ -536,3 +536,29 @@ fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
     assert_eq!(ends, vec![(0, test::EndReason::Condition(0))]);
     assert!(m.last().unwrap().strain_inv.eps_t >= 0.008);
 }
+
+#[test]
+fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
+    let s = shared();
+    let l = loading(&s.world, 200);
+    let mut st = pure_shear(SIGMA_N, 5e-7 / s.world.params.dt, 0.5, &l);
+    st.until = vec![EndCondition::External];
+    let mut run = TestRun::new(s.world.clone(), s.apparatus.clone(), vec![st], vec![]).unwrap();
+    // Without the caller's word, the stage goes on through extracts.
+    let mut extracts = 0;
+    while extracts < 3 {
+        match run.advance(10_000).unwrap() {
+            Event::Extract(_) => extracts += 1,
+            Event::StageDone { .. } | Event::Finished(_) => panic!("the stage ended by itself"),
+            Event::Progress => {}
+        }
+    }
+    assert!(run.end_stage_external(1).is_err(), "no such condition");
+    run.end_stage_external(0).unwrap();
+    assert_eq!(
+        run.advance(10_000).unwrap(),
+        Event::StageDone { stage: 0, reason: disco_dem::test::EndReason::Condition(0) }
+    );
+    assert!(matches!(run.advance(10_000).unwrap(), Event::Finished(_)));
+    assert!(run.end_stage_external(0).is_err(), "finished tests have no stage to end");
+}

@@ -21,7 +21,7 @@ use disco_dem::apparatus_measure::{Measurement, contact_vectors};
 use disco_dem::control::BoundaryMotion;
 use disco_dem::sample::{self, Sample};
 use disco_dem::servo::{Component, Servo};
-use disco_dem::stage::{EndCondition, Relax, Stage, SteadyRule, suggested_gain};
+use disco_dem::stage::{EndCondition, Relax, Stage, suggested_gain};
 use disco_dem::test::{EndReason, Event, FinishReason, TestRun};
 use disco_dem::{control::Control, sizes};
 use disco_fabric::ContactVector;
@@ -174,7 +174,9 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
         until.push(EndCondition::Cycles(cycles(n)));
     }
     if e.steady_state {
-        until.push(EndCondition::SteadyState(SteadyRule::default()));
+        // Judged by the executor with the summary's rule (it needs a_n from the full
+        // analysis), so the stage ends exactly when φ_∞ becomes defined.
+        until.push(EndCondition::External);
     }
     if e.servo_reached {
         until.push(EndCondition::StressReached { tol: 0.01 });
@@ -343,7 +345,7 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
             Some(EndCondition::Cycles(_)) => "cycles".into(),
             Some(EndCondition::DeviatoricStrain(_)) => "eps_t".into(),
             Some(EndCondition::StageDeviatoricStrain(_)) => "d_eps_t".into(),
-            Some(EndCondition::SteadyState(_)) => "steady_state".into(),
+            Some(EndCondition::SteadyState(_)) | Some(EndCondition::External) => "steady_state".into(),
             Some(EndCondition::StressReached { .. }) | Some(EndCondition::Equilibrium { .. }) => "servo_reached".into(),
             Some(other) => format!("{other:?}"),
             None => "condition".into(),
@@ -393,6 +395,14 @@ impl Executor for PhysicsExecutor {
                     let (e, h) = extract_row(&st.run, &m, bins);
                     st.extracts.push(e.clone());
                     sink.extract(e, h);
+                    // Steady state (the summary's rule over this stage's extracts so far).
+                    let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
+                    if let Some(k) = external
+                        && st.run.stage == m.stage
+                        && summarise(&st.extracts).phi_inf_deg.is_some()
+                    {
+                        st.run.end_stage_external(k).map_err(fatal)?;
+                    }
                     let stops = job.stages.get(m.stage).is_some_and(|s| s.stop_if_dynamic);
                     st.dynamic_run = if m.balance.ratio > DYNAMIC_RATIO { st.dynamic_run + 1 } else { 0 };
                     if stops && st.dynamic_run >= DYNAMIC_EXTRACTS {
