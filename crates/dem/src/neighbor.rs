@@ -52,12 +52,16 @@ pub struct Pairs {
     pub out: Vec<PairForce>,
     #[serde(skip)]
     pub(crate) consts: Vec<PairConst>,
-    /// For each disc k, `adj[adj_start[k]..adj_start[k+1]]` lists (pair << 1 | side) in
-    /// increasing pair order; side 0 = disc is i, 1 = disc is j.
+    /// Pair offsets of the disc blocks: the pairs whose i lies in block b are
+    /// `block_pairs[b]..block_pairs[b+1]` (pairs are sorted by i).
     #[serde(skip)]
-    pub(crate) adj_start: Vec<u32>,
+    pub(crate) block_pairs: Vec<u32>,
+    /// For each disc k, `cross[cross_start[k]..cross_start[k+1]]` lists, in increasing order,
+    /// the pairs whose j is k and whose i lies in an earlier block.
     #[serde(skip)]
-    pub(crate) adj: Vec<u32>,
+    pub(crate) cross_start: Vec<u32>,
+    #[serde(skip)]
+    pub(crate) cross: Vec<u32>,
     /// Some pair can carry shear (μ > 0 or cohesion > 0): decided at refresh, not per cycle.
     #[serde(skip)]
     pub(crate) any_friction: bool,
@@ -97,24 +101,33 @@ impl Pairs {
         }
         self.any_friction = self.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
         let n = kin.len();
+        let block = crate::world::BLOCK;
+        let blocks = n.div_ceil(block).max(1);
+        self.block_pairs = vec![0; blocks + 1];
+        for &(i, _) in &self.keys {
+            self.block_pairs[i as usize / block + 1] += 1;
+        }
+        for b in 0..blocks {
+            self.block_pairs[b + 1] += self.block_pairs[b];
+        }
+        let is_cross = |&(i, j): &(u32, u32)| i as usize / block != j as usize / block;
         let mut deg = vec![0u32; n + 1];
-        for &(i, j) in &self.keys {
-            deg[i as usize + 1] += 1;
-            deg[j as usize + 1] += 1;
+        for key in self.keys.iter().filter(|k| is_cross(k)) {
+            deg[key.1 as usize + 1] += 1;
         }
         for k in 0..n {
             deg[k + 1] += deg[k];
         }
         let mut fill = deg.clone();
-        self.adj = vec![0; 2 * self.keys.len()];
-        for (p, &(i, j)) in self.keys.iter().enumerate() {
-            let p = p as u32;
-            self.adj[fill[i as usize] as usize] = p << 1;
-            fill[i as usize] += 1;
-            self.adj[fill[j as usize] as usize] = (p << 1) | 1;
-            fill[j as usize] += 1;
+        self.cross = vec![0; deg[n] as usize];
+        for (p, key) in self.keys.iter().enumerate() {
+            if is_cross(key) {
+                let j = key.1 as usize;
+                self.cross[fill[j] as usize] = p as u32;
+                fill[j] += 1;
+            }
         }
-        self.adj_start = deg;
+        self.cross_start = deg;
     }
 
     /// Find all pairs closer than `skin` (gap), keeping shear springs of surviving pairs.

@@ -14,12 +14,10 @@ use crate::discs::{Discs, Kin, Motion};
 use crate::domain::Domain;
 use crate::health::{DemError, HealthLimits};
 use crate::material::DiscType;
-use crate::neighbor::{PairForce, Pairs};
+use crate::neighbor::{PairConst, PairForce, Pairs};
 
-/// Discs per chunk of the integrator and of every per-disc reduction.
-const DISC_CHUNK: usize = 1024;
-/// Pairs per chunk of the parallel force pass.
-const PAIR_CHUNK: usize = 2048;
+/// Discs per block: the unit of work of a cycle and of its reductions (see `cycle_with`).
+pub(crate) const BLOCK: usize = 4096;
 /// Below this many discs the parallel path costs more than it saves.
 const PAR_MIN_DISCS: usize = 8192;
 
@@ -247,11 +245,14 @@ impl World {
     }
 
     /// Contact forces (moment = r Σ Fs, (4.6)) then (4.14)/(4.3); returns (Σ|v|², max |v|²)
-    /// reduced over fixed disc chunks.
+    /// reduced over fixed disc blocks.
     ///
-    /// Sequential: each pair's force is scattered into its two discs as it is computed.
-    /// Parallel: pair forces in parallel chunks, then each disc chunk gathers its pairs (in
-    /// increasing pair order, as the scatter adds them) and integrates, in one pass.
+    /// Discs are cut into fixed blocks of [`BLOCK`] discs (independent of the thread count).
+    /// Phase 1, per block: the block's pairs (those whose i is in it; pairs are sorted by i)
+    /// are computed and scattered into i, and into j when j is in the same block. Phase 2, per
+    /// block: each disc adds its cross-block pairs (it is their j) in pair order, then the block
+    /// is integrated. Each disc's force is thus a fixed sum — in-block terms in pair order, then
+    /// cross-block terms in pair order — whether the blocks run on one thread or many.
     fn cycle_with<const DAMP: bool, const FRIC: bool, const GRAV: bool>(
         &mut self,
         law: LawParams,
@@ -260,63 +261,87 @@ impl World {
         let (dt, g) = (self.params.dt, self.params.gravity);
         let d = &mut self.discs;
         let pairs = &mut self.pairs;
-        let parts: Vec<(f64, f64)> = if !parallel {
-            let kin = &d.kin;
+        let kin = &d.kin;
+        let n = kin.len();
+        let bounds = &pairs.block_pairs;
+        if n <= BLOCK {
+            // One block: phase 1 alone, without the block bookkeeping (same sums).
             let force = &mut d.force;
             force.iter_mut().for_each(|f| *f = [0.0; 3]);
             force_range::<DAMP, FRIC>(&pairs.consts, &mut pairs.fs, &mut pairs.out, kin, law, |_, i, j, f| {
-                let (ri, rj) = (kin[i].r, kin[j].r);
                 let a = &mut force[i];
                 a[0] += f.fx;
                 a[1] += f.fy;
-                a[2] += f.ft * ri;
+                a[2] += f.ft * kin[i].r;
                 let b = &mut force[j];
                 b[0] -= f.fx;
                 b[1] -= f.fy;
-                b[2] += f.ft * rj;
+                b[2] += f.ft * kin[j].r;
             });
+            return integrate_chunk::<GRAV>(&mut d.kin, &mut d.rot, &d.force, &d.integ, dt, g);
+        }
+        // Phase 1.
+        {
+            let consts = split_by(&pairs.consts, bounds);
+            let fs = split_by_mut(&mut pairs.fs, bounds);
+            let out = split_by_mut(&mut pairs.out, bounds);
+            let forces: Vec<&mut [[f64; 3]]> = d.force.chunks_mut(BLOCK).collect();
+            let work = |(b, (((c, fs), out), force)): (usize, (((&[PairConst], &mut [f64]), &mut [PairForce]), &mut [[f64; 3]]))| {
+                let lo = b * BLOCK;
+                let hi = (lo + BLOCK).min(n);
+                force.iter_mut().for_each(|f| *f = [0.0; 3]);
+                force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, i, j, f| {
+                    let a = &mut force[i - lo];
+                    a[0] += f.fx;
+                    a[1] += f.fy;
+                    a[2] += f.ft * kin[i].r;
+                    if j < hi {
+                        let bj = &mut force[j - lo];
+                        bj[0] -= f.fx;
+                        bj[1] -= f.fy;
+                        bj[2] += f.ft * kin[j].r;
+                    }
+                });
+            };
+            let it = consts.into_iter().zip(fs).zip(out).zip(forces).enumerate();
+            if parallel {
+                it.collect::<Vec<_>>().into_par_iter().for_each(work);
+            } else {
+                it.for_each(work);
+            }
+        }
+        // Phase 2 and integration.
+        let (out, cross, start) = (&pairs.out, &pairs.cross, &pairs.cross_start);
+        let block = |(b, (((k, r), f), c)): (usize, (((&mut [Kin], &mut [f64]), &mut [[f64; 3]]), &[[f64; 4]]))| {
+            for (o, fk) in f.iter_mut().enumerate() {
+                let disc = b * BLOCK + o;
+                let rk = k[o].r;
+                for &p in &cross[start[disc] as usize..start[disc + 1] as usize] {
+                    let pf: &PairForce = &out[p as usize];
+                    fk[0] -= pf.fx;
+                    fk[1] -= pf.fy;
+                    fk[2] += pf.ft * rk;
+                }
+            }
+            integrate_chunk::<GRAV>(k, r, f, c, dt, g)
+        };
+        let parts: Vec<(f64, f64)> = if parallel {
             d.kin
-                .chunks_mut(DISC_CHUNK)
-                .zip(d.rot.chunks_mut(DISC_CHUNK))
-                .zip(d.force.chunks(DISC_CHUNK))
-                .zip(d.integ.chunks(DISC_CHUNK))
-                .map(|(((k, r), f), c)| integrate_chunk::<GRAV>(k, r, f, c, dt, g))
+                .par_chunks_mut(BLOCK)
+                .zip(d.rot.par_chunks_mut(BLOCK))
+                .zip(d.force.par_chunks_mut(BLOCK))
+                .zip(d.integ.par_chunks(BLOCK))
+                .enumerate()
+                .map(block)
                 .collect()
         } else {
-            let kin = &d.kin;
-            pairs
-                .consts
-                .par_chunks(PAIR_CHUNK)
-                .zip(pairs.fs.par_chunks_mut(PAIR_CHUNK))
-                .zip(pairs.out.par_chunks_mut(PAIR_CHUNK))
-                .for_each(|((c, fs), out)| force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, _, _, _| {}));
-            let (out, adj, start) = (&pairs.out, &pairs.adj, &pairs.adj_start);
             d.kin
-                .par_chunks_mut(DISC_CHUNK)
-                .zip(d.rot.par_chunks_mut(DISC_CHUNK))
-                .zip(d.force.par_chunks_mut(DISC_CHUNK))
-                .zip(d.integ.par_chunks(DISC_CHUNK))
+                .chunks_mut(BLOCK)
+                .zip(d.rot.chunks_mut(BLOCK))
+                .zip(d.force.chunks_mut(BLOCK))
+                .zip(d.integ.chunks(BLOCK))
                 .enumerate()
-                .map(|(ci, (((k, r), f), c))| {
-                    for (o, fk) in f.iter_mut().enumerate() {
-                        let disc = ci * DISC_CHUNK + o;
-                        let rk = k[o].r;
-                        let mut s = [0.0f64; 3];
-                        for &e in &adj[start[disc] as usize..start[disc + 1] as usize] {
-                            let pf: &PairForce = &out[(e >> 1) as usize];
-                            if e & 1 == 0 {
-                                s[0] += pf.fx;
-                                s[1] += pf.fy;
-                            } else {
-                                s[0] -= pf.fx;
-                                s[1] -= pf.fy;
-                            }
-                            s[2] += pf.ft * rk;
-                        }
-                        *fk = s;
-                    }
-                    integrate_chunk::<GRAV>(k, r, f, c, dt, g)
-                })
+                .map(block)
                 .collect()
         };
         parts.iter().fold((0.0, 0.0), |(s, m), &(ps, pm)| (s + ps, m.max(pm)))
@@ -367,25 +392,29 @@ impl World {
         DemError::NonFinite { cycle, disc: 0, what: "velocity sum" }
     }
 
-    /// Largest overlap relative to the smaller radius, over all pairs.
+    /// Largest overlap relative to the smaller radius, over all pairs: the first pair (in pair
+    /// order, whatever the thread count) beyond the limit is reported.
     pub fn check_overlaps(&self) -> Result<(), DemError> {
         let limit = self.health.max_overlap;
-        for c in &self.pairs.consts {
-            let (a, b) = (&self.discs.kin[c.i as usize], &self.discs.kin[c.j as usize]);
+        let kin = &self.discs.kin;
+        let ratio = |c: &crate::neighbor::PairConst| {
+            let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
             let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
-            let delta = a.r + b.r - (dx * dx + dy * dy).sqrt();
-            let ratio = delta / a.r.min(b.r);
-            if ratio > limit {
-                return Err(DemError::Overlap {
-                    cycle: self.cycle,
-                    i: c.i as usize,
-                    j: c.j as usize,
-                    ratio,
-                    limit,
-                });
+            (a.r + b.r - (dx * dx + dy * dy).sqrt()) / a.r.min(b.r)
+        };
+        let consts = &self.pairs.consts;
+        let first = if self.use_parallel() {
+            consts.par_iter().position_first(|c| ratio(c) > limit)
+        } else {
+            consts.iter().position(|c| ratio(c) > limit)
+        };
+        match first {
+            None => Ok(()),
+            Some(p) => {
+                let c = &consts[p];
+                Err(DemError::Overlap { cycle: self.cycle, i: c.i as usize, j: c.j as usize, ratio: ratio(c), limit })
             }
         }
-        Ok(())
     }
 
     /// Pairs currently touching, with their geometry: (i, j, unit normal i→j, distance, force).
@@ -447,6 +476,21 @@ impl World {
 
 fn stale_after_load() -> bool {
     true
+}
+
+/// `v` cut at the offsets `bounds` (len = blocks + 1).
+fn split_by<'a, T>(v: &'a [T], bounds: &[u32]) -> Vec<&'a [T]> {
+    bounds.windows(2).map(|w| &v[w[0] as usize..w[1] as usize]).collect()
+}
+
+fn split_by_mut<'a, T>(mut v: &'a mut [T], bounds: &[u32]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(bounds.len());
+    for w in bounds.windows(2) {
+        let (head, tail) = v.split_at_mut((w[1] - w[0]) as usize);
+        out.push(head);
+        v = tail;
+    }
+    out
 }
 
 /// (4.14) and (4.3) for one chunk of discs; returns (Σ|v|² + (ωr)², max |v|²).

@@ -83,3 +83,25 @@ fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
     let gamma = 2.0 * loaded as f64 / w.discs.len() as f64;
     assert!(gamma > 3.0 && gamma < 4.5, "coordination {gamma}");
 }
+
+#[test]
+fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads() {
+    let base = disco_dem::bench::dense_sample(10_000, 3).expect("sample");
+    let run = |threads: usize, parallel: Parallel| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut w = base.clone();
+            for k in &mut w.discs.kin {
+                k.vx += 5.0 * (k.y * 0.05).sin();
+            }
+            w.params.alpha = 0.0;
+            w.parallel = parallel;
+            w.invalidate();
+            w.run(400).expect("stable run");
+            w
+        })
+    };
+    let (one, two) = (run(1, Parallel::Never), run(2, Parallel::Always));
+    assert!(one.pairs.fs.iter().any(|&f| f != 0.0));
+    assert_eq!(bits(&one), bits(&two));
+}
