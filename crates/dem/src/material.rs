@@ -84,6 +84,15 @@ impl DiscType {
     }
 }
 
+/// One cohesionless type per radius of a size distribution ((radius, count) rows), all with
+/// the same density, kn·r, ks/kn and friction: how the thesis's samples are made.
+pub fn size_family(sizes: &[(f64, usize)], density: f64, kn_r: f64, ks_over_kn: f64, mu: f64) -> Vec<DiscType> {
+    sizes
+        .iter()
+        .map(|&(radius, _)| DiscType { radius, density, stiffness: Stiffness::KnR(kn_r), ks_over_kn, mu, cohesion: 0.0 })
+        .collect()
+}
+
 /// Springs in series, k = kA kB / (kA + kB) (METHOD §1).
 #[inline]
 pub fn series(ka: f64, kb: f64) -> f64 {

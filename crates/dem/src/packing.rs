@@ -8,7 +8,7 @@ use rand_pcg::Pcg64;
 
 use crate::domain::Domain;
 use crate::health::DemError;
-use crate::material::{DiscType, Stiffness};
+use crate::material::DiscType;
 use crate::measure::cell_stress;
 use crate::world::World;
 
@@ -39,17 +39,7 @@ impl PackingSpec {
     }
 
     pub fn types(&self, mu: f64) -> Vec<DiscType> {
-        self.sizes
-            .iter()
-            .map(|&(r, _)| DiscType {
-                radius: r,
-                density: self.density,
-                stiffness: Stiffness::KnR(self.kn_r),
-                ks_over_kn: 1.0,
-                mu,
-                cohesion: 0.0,
-            })
-            .collect()
+        crate::material::size_family(&self.sizes, self.density, self.kn_r, 1.0, mu)
     }
 }
 

@@ -37,7 +37,7 @@ use crate::apparatus_measure::{Measurement, packing};
 use crate::control::{Apparatus, BoundaryMotion, Control};
 use crate::domain::Domain;
 use crate::health::DemError;
-use crate::material::{DiscType, Stiffness};
+use crate::material::DiscType;
 use crate::servo::{Component, Servo};
 use crate::stage::{EndCondition, Relax, Stage, suggested_gain};
 use crate::test::{Event, TestError, TestRun};
@@ -126,17 +126,7 @@ impl SampleSpec {
 
     /// One disc type per size row, with friction `mu`.
     pub fn types(&self, mu: f64) -> Vec<DiscType> {
-        self.sizes
-            .iter()
-            .map(|&(r, _)| DiscType {
-                radius: r,
-                density: self.density,
-                stiffness: Stiffness::KnR(self.kn_r),
-                ks_over_kn: self.ks_over_kn,
-                mu,
-                cohesion: 0.0,
-            })
-            .collect()
+        crate::material::size_family(&self.sizes, self.density, self.kn_r, self.ks_over_kn, mu)
     }
 }
 
