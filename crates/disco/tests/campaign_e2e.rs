@@ -186,3 +186,36 @@ stages = [{ name = "violent", strain_rate = { e12 = 0.05 }, servo = { s11 = "sig
     let err = failed[0]["error"].as_str().unwrap();
     assert!(err.contains("cycle"), "the error names the cycle: {err}");
 }
+
+#[test]
+fn a_killed_daemon_leaves_the_job_to_the_next_daemon_which_matches_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = campaign(dir.path(), "daemon-kill", "0.5", "", "");
+    let (a, b) = (dir.path().join("a.sqlite"), dir.path().join("b.sqlite"));
+    let out = disco(&["run", s(&c), "--db", s(&a), "--workers", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    assert!(disco(&["submit", s(&c), "--db", s(&b)]).status.success());
+    let mut d = Command::new(bin())
+        .args(["daemon", "--db", s(&b), "--workers", "1", "--checkpoint-secs", "0.05"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_checkpoint(&b, &mut d);
+    d.kill().unwrap(); // SIGKILL: no chance to mark anything
+    d.wait().unwrap();
+    let (job, state) = statuses(&b).remove(0);
+    assert_eq!(state, "running", "a killed daemon leaves its job marked running");
+
+    // The next daemon sees the owner is gone, takes the job up and finishes it.
+    let mut d2 = Command::new(bin()).args(["daemon", "--db", s(&b), "--workers", "1"]).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = Instant::now();
+    while statuses(&b)[0].1 != "done" {
+        assert!(t0.elapsed() < Duration::from_secs(120), "second daemon did not finish the job");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    Command::new("kill").args(["-TERM", &d2.id().to_string()]).status().unwrap();
+    assert!(d2.wait().unwrap().success());
+    assert_eq!(extracts(&a, &job), extracts(&b, &job), "bit-identical to the uninterrupted run");
+    assert!(integrity_ok(&b));
+}
