@@ -1,10 +1,11 @@
 //! A scene and its calculation cycle: contact forces at x(N) from v(N−½), then (4.14) and
 //! (4.3) for every disc.
 //!
-//! Determinism: every disc sums its contact forces in increasing pair order, whether the
-//! forces are scattered sequentially or gathered in parallel, and every reduction runs over
-//! fixed chunks combined in order. A run is therefore bit-identical for any number of rayon
-//! threads, and a scene restored from its serialised state continues bit-identically.
+//! Determinism: discs are cut into fixed blocks (a constant, not the thread count); every disc
+//! sums its in-block contact forces in pair order, then its cross-block ones in pair order, and
+//! every reduction runs over the blocks combined in order. A run is therefore bit-identical for
+//! any number of rayon threads, and a scene restored from its serialised state continues
+//! bit-identically.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
