@@ -126,8 +126,19 @@ enum QueryWhat {
     },
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    // User-facing errors print their chain ("what: why"), never a backtrace, whatever
+    // RUST_BACKTRACE says; panics keep theirs.
+    match dispatch(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
         Cmd::Bench { discs, cycles, threads, seed, format } => {
             cmd_bench::run(discs, cycles, threads, seed, format)
