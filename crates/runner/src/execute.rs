@@ -212,15 +212,16 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
     }
 }
 
-/// Rough cycle estimate of a stage (for progress and ETA only).
-fn estimate(st: &Stage) -> u64 {
-    let rate_t = {
-        let r = st.control.rate;
-        ((r[0][0] - r[1][1]).powi(2) + (r[0][1] + r[1][0]).powi(2)).sqrt()
-    };
+/// Rough cycle estimate of a stage with time step `dt` (for progress and ETA only).
+fn estimate(st: &Stage, dt: f64) -> u64 {
+    let r = st.control.rate;
+    // Deviatoric strain per cycle of the prescribed rate (4.18).
+    let per_cycle = ((r[0][0] - r[1][1]).powi(2) + (r[0][1] + r[1][0]).powi(2)).sqrt() * dt;
     let by = st.until.iter().filter_map(|u| match *u {
         EndCondition::Cycles(n) => Some(n),
-        EndCondition::DeviatoricStrain(x) | EndCondition::StageDeviatoricStrain(x) if rate_t > 0.0 => None.or(Some(x / rate_t)).map(|t| t as u64),
+        EndCondition::DeviatoricStrain(x) | EndCondition::StageDeviatoricStrain(x) if per_cycle > 0.0 => {
+            Some((x / per_cycle) as u64)
+        }
         _ => None,
     });
     by.min().unwrap_or(20_000).min(st.max_cycles)
@@ -245,7 +246,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
         // dt-dependent quantities were computed with the world's Δt; per-time rates too.
         s.validate().map_err(fatal)?;
     }
-    let cycles_total = stages.iter().map(estimate).sum::<u64>().max(1);
+    let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle;
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
     Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total, dynamic_run: 0 })
