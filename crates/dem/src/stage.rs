@@ -183,6 +183,13 @@ pub struct Loading {
     pub damping: Option<f64>,
 }
 
+impl Loading {
+    /// The boundary control of a stage: strain rate `rate` and `servos` with these settings.
+    pub fn control(&self, rate: crate::apparatus_measure::Tensor, servos: Vec<Servo>) -> Control {
+        Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, motion: self.motion }
+    }
+}
+
 /// A servo gain for holding a stress of magnitude `sigma` on discs of stiffness `kn_r` at
 /// time step `dt`: g Δt = 0.05 |σ| / (kn·r), i.e. 2.7e-6 strain per cycle at 100% error for
 /// the thesis's values. Measured with responsive boundary discs, integral time 1000 cycles
@@ -210,13 +217,8 @@ fn stage(name: &str, control: Control, until: Vec<EndCondition>, l: &Loading) ->
 /// `rate`/2 is applied (so εt grows at `rate`), until the total εt reaches `to_eps_t`.
 /// Holding both normal stresses keeps σn at its target and θσ at π/4.
 pub fn pure_shear(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Stage {
-    let control = Control {
-        rate: [[0.0, 0.5 * rate], [0.5 * rate, 0.0]],
-        servos: vec![Servo::hold(Component::S11, sigma_n), Servo::hold(Component::S22, sigma_n)],
-        gain: l.gain,
-        integral_cycles: l.integral_cycles,
-        motion: l.motion,
-    };
+    let servos = vec![Servo::hold(Component::S11, sigma_n), Servo::hold(Component::S22, sigma_n)];
+    let control = l.control([[0.0, 0.5 * rate], [0.5 * rate, 0.0]], servos);
     stage("pure shear", control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
 }
 
@@ -224,13 +226,7 @@ pub fn pure_shear(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Stage 
 /// prescribed ε̇12 = ε̇21 = `rate`/2), so an initially anisotropic sample's principal stress
 /// direction is free to rotate toward π/4 as the shear develops.
 pub fn pure_shear_mean(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> Stage {
-    let control = Control {
-        rate: [[0.0, 0.5 * rate], [0.5 * rate, 0.0]],
-        servos: vec![Servo::hold(Component::Mean, sigma_n)],
-        gain: l.gain,
-        integral_cycles: l.integral_cycles,
-        motion: l.motion,
-    };
+    let control = l.control([[0.0, 0.5 * rate], [0.5 * rate, 0.0]], vec![Servo::hold(Component::Mean, sigma_n)]);
     stage("pure shear (mean stress)", control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
 }
 
@@ -238,13 +234,7 @@ pub fn pure_shear_mean(sigma_n: f64, rate: f64, to_eps_t: f64, l: &Loading) -> S
 /// biaxial compression, path 2; positive: biaxial extension, path 3), until the total εt
 /// reaches `to_eps_t`.
 pub fn biaxial(sigma_11: f64, rate22: f64, to_eps_t: f64, l: &Loading) -> Stage {
-    let control = Control {
-        rate: [[0.0, 0.0], [0.0, rate22]],
-        servos: vec![Servo::hold(Component::S11, sigma_11)],
-        gain: l.gain,
-        integral_cycles: l.integral_cycles,
-        motion: l.motion,
-    };
+    let control = l.control([[0.0, 0.0], [0.0, rate22]], vec![Servo::hold(Component::S11, sigma_11)]);
     let name = if rate22 < 0.0 { "biaxial compression" } else { "biaxial extension" };
     stage(name, control, vec![EndCondition::DeviatoricStrain(to_eps_t)], l)
 }
@@ -253,17 +243,12 @@ pub fn biaxial(sigma_11: f64, rate22: f64, to_eps_t: f64, l: &Loading) -> Stage 
 /// from the current stress) until the stresses are within `tol` and the out-of-balance ratio
 /// below `unbalanced`. With s11 = s22 = σn this is the unload of an unload/reload cycle.
 pub fn servo_to(s11: f64, s22: f64, ramp: u64, tol: f64, unbalanced: f64, l: &Loading) -> Stage {
-    let control = Control {
-        rate: [[0.0; 2]; 2],
-        servos: vec![
-            Servo::ramp(Component::S11, s11, ramp),
-            Servo::ramp(Component::S22, s22, ramp),
-            Servo::ramp(Component::S12, 0.0, ramp),
-        ],
-        gain: l.gain,
-        integral_cycles: l.integral_cycles,
-        motion: l.motion,
-    };
+    let servos = vec![
+        Servo::ramp(Component::S11, s11, ramp),
+        Servo::ramp(Component::S22, s22, ramp),
+        Servo::ramp(Component::S12, 0.0, ramp),
+    ];
+    let control = l.control([[0.0; 2]; 2], servos);
     stage("servo to stress", control, vec![EndCondition::Equilibrium { tol, unbalanced }], l)
 }
 

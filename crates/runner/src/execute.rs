@@ -22,7 +22,7 @@ use disco_dem::control::BoundaryMotion;
 use disco_dem::sample::{self, Sample};
 use disco_dem::servo::{Component, Servo};
 use disco_dem::stage::{EndCondition, Relax, Stage, suggested_gain};
-use disco_dem::test::{EndReason, Event, FinishReason, TestRun};
+use disco_dem::test::{EndReason, Event, TestRun};
 use disco_dem::{control::Control, sizes};
 use disco_fabric::ContactVector;
 
@@ -438,12 +438,7 @@ impl Executor for PhysicsExecutor {
                         });
                     }
                 }
-                Event::Finished(r) => {
-                    if let FinishReason::Dynamic { stage } = r {
-                        tracing::warn!(stage, "test stopped: the sample became dynamic");
-                    }
-                    break;
-                }
+                Event::Finished(_) => break,
             }
             let now = st.run.cycle();
             st.cycles_total = st.cycles_total.max(now);
