@@ -183,6 +183,45 @@ impl Boundary {
             .collect()
     }
 
+    /// Area V_in of the region the contact stress (4.16) averages over: the polygon inset by
+    /// the boundary discs' mean radius r̄_b,
+    ///
+    ///     V_in = V − P r̄_b + r̄_b² Σ tan(χ/2)
+    ///
+    /// (P the perimeter, χ the turning angle at each vertex; exact for a convex polygon while
+    /// no side shrinks to nothing, ≈ V − P r̄_b + π r̄_b² for a near-circular one).
+    ///
+    /// Why: (4.16) sums the contacts of the non-boundary discs only. By their equilibrium that
+    /// sum is the moment of the forces the boundary discs exert on them, which act about one
+    /// boundary-disc radius inside the polygon through the boundary centres; the strip between
+    /// holds the boundary discs' inner halves, whose own contacts (4.16) leaves out. Dividing by
+    /// the whole V instead under-reports the stress by the strip's share, 2 r̄_b / R ∝ 1/√N
+    /// (6–7% at 1000 discs). The hull area V itself stays the sample area for the void ratio
+    /// and for the strain (4.17). A degenerate boundary (fewer than 3 vertices, or so few discs
+    /// that the inset vanishes) keeps V.
+    pub fn inner_area(&self, w: &World) -> f64 {
+        let n = self.vertices.len();
+        if n < 3 {
+            return self.area;
+        }
+        let kin = &w.discs.kin;
+        let at = |s: usize| {
+            let k = &kin[self.vertices[s % n]];
+            [k.x, k.y]
+        };
+        let d = self.vertices.iter().map(|&k| kin[k].r).sum::<f64>() / n as f64;
+        let (mut perimeter, mut tan_sum) = (0.0, 0.0);
+        for s in 0..n {
+            let (p, k, q) = (at(s + n - 1), at(s), at(s + 1));
+            let (u, v) = ([k[0] - p[0], k[1] - p[1]], [q[0] - k[0], q[1] - k[1]]);
+            perimeter += v[0].hypot(v[1]);
+            let turn = (u[0] * v[1] - u[1] * v[0]).atan2(u[0] * v[0] + u[1] * v[1]);
+            tan_sum += (0.5 * turn).tan();
+        }
+        let inner = self.area - perimeter * d + d * d * tan_sum;
+        if inner > 0.0 { inner } else { self.area }
+    }
+
     /// Is the point strictly outside the polygon of the current vertex positions (beyond some
     /// side)? A disc whose centre is outside must become a boundary disc.
     pub fn outside(&self, w: &World, p: [f64; 2]) -> bool {
@@ -208,5 +247,33 @@ mod tests {
         let (a, c) = polygon_area_centroid(&poly);
         assert!((a - 1.0).abs() < 1e-15);
         assert!((c[0] - 0.5).abs() < 1e-15 && (c[1] - 0.5).abs() < 1e-15);
+    }
+
+    /// The inset area of a square of side L by d is (L − 2d)²; of a regular n-gon with
+    /// circumradius ρ by d, that of the n-gon with apothem ρ cos(π/n) − d.
+    #[test]
+    fn inner_area_is_the_inset_polygon() {
+        use crate::{Domain, World, material::DiscType};
+        let corners = |pts: &[[f64; 2]], r: f64| {
+            let mut w = World::new(vec![DiscType::thesis(r, 0.5)], Domain::Open).unwrap();
+            for p in pts {
+                w.add_disc(p[0], p[1], 0);
+            }
+            let b = Boundary::new(&w);
+            b.inner_area(&w)
+        };
+        let a = corners(&[[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [5.0, 5.0]], 1.5);
+        assert!((a - 49.0).abs() < 1e-12, "{a}");
+        let (n, rho, d) = (24, 20.0, 1.0);
+        let pts: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / n as f64;
+                [rho * t.cos(), rho * t.sin()]
+            })
+            .collect();
+        let apothem = rho * (std::f64::consts::PI / n as f64).cos() - d;
+        let exact = n as f64 * apothem * apothem * (std::f64::consts::PI / n as f64).tan();
+        let a = corners(&pts, d);
+        assert!((a - exact).abs() < 1e-9 * exact, "{a} vs {exact}");
     }
 }

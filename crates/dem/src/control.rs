@@ -69,6 +69,13 @@ pub struct Control {
     #[serde(default)]
     pub integral_cycles: u64,
     pub motion: BoundaryMotion,
+    /// Interior discs follow the applied strain rate too (homothetic compaction): each cycle
+    /// they move by ε̇(x − x_c)Δt on top of their dynamics. Not DISC's apparatus, where only
+    /// the boundary moves; sample preparation uses it in its frictionless stages because
+    /// boundary-driven compaction of a few thousand discs leaves a loose core (measured at
+    /// 4000 discs: σn within 0.3 R at 19% of the sample's; `examples/boundary_layer.rs`).
+    #[serde(default)]
+    pub affine: bool,
 }
 
 impl Control {
@@ -219,6 +226,9 @@ pub struct Apparatus {
     pub motion: BoundaryMotion,
     /// When true (relaxation), boundary discs are held still.
     pub frozen: bool,
+    /// Interior discs follow the applied rate too ([`Control::affine`]).
+    #[serde(default)]
+    pub affine: bool,
 }
 
 impl Apparatus {
@@ -235,6 +245,7 @@ impl Apparatus {
             stress: [[0.0; 2]; 2],
             motion: BoundaryMotion::Responsive,
             frozen: false,
+            affine: false,
         };
         a.set_motion(w, BoundaryMotion::Prescribed);
         a.stress = contact_stress(w, &a.boundary);
@@ -307,6 +318,9 @@ impl Apparatus {
             d.vx = l[0][0] * dx + l[0][1] * dy + vx;
             d.vy = l[1][0] * dx + l[1][1] * dy + vy;
             d.w = spin;
+        }
+        if self.affine && !self.frozen {
+            w.deform_affine(l.map(|r| r.map(|x| x * dt)), c);
         }
         w.step()
     }

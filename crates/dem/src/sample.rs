@@ -10,7 +10,13 @@
 //!    would touch; a blocked disc slides along the blocker's tangent if that still brings it
 //!    closer. Nothing ever overlaps. Passes stop when the discs barely move.
 //! 3. **DEM compaction with the apparatus** ([`crate::control`], responsive boundary discs),
-//!    stages of a [`TestRun`]: mode 1 constant-rate isotropic compaction with μ = 0 until
+//!    stages of a [`TestRun`]. In the two frictionless stages the interior discs follow the
+//!    applied strain rate too ([`Control::affine`]): compacted from the boundary alone, a
+//!    sample of a few thousand discs kept a loose core (4000 discs: σn within 0.3 R at 19%
+//!    of the sample's, 38% within 0.5 R); compacted homothetically it is uniform to ~6%
+//!    (`cargo run --release -p disco-dem --example boundary_layer -- 1000 4000`, which
+//!    prints the profile; [`SampleReport::core_stress_ratio`] records it for every sample).
+//!    Mode 1 constant-rate isotropic compaction with μ = 0 until
 //!    |σn| reaches 30% of the target; mode 3 hydrostatic servo to σn with μ = 0 (3× the
 //!    suggested gain) until within 1% with the void ratio settled (range < 1e-3 over three
 //!    extracts spaced 2000·√(N/400) cycles; frictionless packings near jamming relax very
@@ -33,7 +39,7 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::apparatus_measure::{Measurement, packing};
+use crate::apparatus_measure::{Circle, Measurement, packing, sub_assembly};
 use crate::control::{Apparatus, BoundaryMotion, Control};
 use crate::domain::Domain;
 use crate::health::DemError;
@@ -136,6 +142,9 @@ pub struct SampleReport {
     /// Void ratio e0 and coordination number γ0 of the prepared sample.
     pub e0: f64,
     pub gamma0: f64,
+    /// σn of the central circle of half the sample's radius (a sub-assembly) over σn of the
+    /// sample: 1 for a uniformly stressed sample, under 1 for a loose core.
+    pub core_stress_ratio: f64,
     /// Solid fraction after geometric pre-compaction (discs' area over the hull's).
     pub solid_fraction_geometric: f64,
     /// Cycles of each compaction stage and why it ended (a re-run of the last two stages,
@@ -392,14 +401,14 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     vec![
         stage(
             "compaction mode 1 (μ = 0)",
-            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: 1000, motion },
+            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: 1000, motion, affine: true },
             vec![EndCondition::MeanStressMagnitude(0.3 * sn)],
             0.0,
         ),
         stage(
             "hydrostatic servo (μ = 0)",
             // Frictionless compaction tolerates a 3× faster servo (measured: no overshoot).
-            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: 1000, motion },
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: 1000, motion, affine: true },
             vec![EndCondition::Compacted { tol: 0.01, window: 3, void_tol: 1e-3 }],
             0.0,
         ),
@@ -415,6 +424,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
                 gain,
                 integral_cycles: 1000,
                 motion,
+                affine: false,
             },
             vec![EndCondition::Compacted { tol: 0.005, window: 3, void_tol: 1e-3 }],
             spec.mu,
@@ -423,7 +433,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
             relax: Some(Relax { damping_factor: 10.0, tol: 5e-3, max_cycles: 50_000 }),
             ..stage(
                 "relaxation (boundary frozen)",
-                Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion },
+                Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion, affine: false },
                 vec![EndCondition::Cycles(1)],
                 spec.mu,
             )
@@ -508,10 +518,14 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
         TestRun { world, apparatus, .. } = rerun;
     }
     let p = packing(&world, &apparatus.boundary);
+    let b = &apparatus.boundary;
+    let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
+    let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
     Ok(Sample {
         report: SampleReport {
             e0: p.void_ratio,
             gamma0: p.gamma,
+            core_stress_ratio,
             solid_fraction_geometric,
             stage_cycles,
             stage_ends,

@@ -186,7 +186,7 @@ pub struct Loading {
 impl Loading {
     /// The boundary control of a stage: strain rate `rate` and `servos` with these settings.
     pub fn control(&self, rate: crate::apparatus_measure::Tensor, servos: Vec<Servo>) -> Control {
-        Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, motion: self.motion }
+        Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, motion: self.motion, affine: false }
     }
 }
 

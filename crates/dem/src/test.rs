@@ -180,6 +180,7 @@ impl TestRun {
         }
         let control = st.control.clone();
         self.apparatus.set_motion(&mut self.world, control.motion);
+        self.apparatus.affine = control.affine;
         self.apparatus.refresh(&mut self.world);
         let a = ActiveControl::begin(control, 0, &self.apparatus.stress);
         self.apparatus.rate = a.rate(&self.apparatus.stress, 0);

@@ -470,6 +470,27 @@ impl World {
         }
     }
 
+    /// Move every free disc affinely by the small strain increment `e` about `centre`:
+    /// x_i ← x_i + e_ij (x_j − c_j) (the index order of (4.20)). Velocities are untouched, so
+    /// this is a homothetic (or sheared) rescaling of the scene on top of the dynamics, used to
+    /// compact a sample uniformly rather than only from its boundary. Prescribed discs follow
+    /// their own motion. O(N), no neighbour refresh: the largest displacement joins the skin
+    /// bound.
+    pub fn deform_affine(&mut self, e: [[f64; 2]; 2], centre: [f64; 2]) {
+        let mut moved = 0.0f64;
+        for (k, m) in self.discs.kin.iter_mut().zip(&self.discs.motion) {
+            if *m != crate::discs::Motion::Free {
+                continue;
+            }
+            let (dx, dy) = (k.x - centre[0], k.y - centre[1]);
+            let (ux, uy) = (e[0][0] * dx + e[0][1] * dy, e[1][0] * dx + e[1][1] * dy);
+            k.x += ux;
+            k.y += uy;
+            moved = moved.max(ux.hypot(uy));
+        }
+        self.disp_bound += moved;
+    }
+
     fn max_radius(&self) -> f64 {
         self.types.iter().map(|t| t.radius).fold(0.0, f64::max)
     }

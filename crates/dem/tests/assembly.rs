@@ -105,3 +105,41 @@ fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads(
     assert!(one.pairs.fs.iter().any(|&f| f != 0.0));
     assert_eq!(bits(&one), bits(&two));
 }
+
+/// Homothetic compaction (`World::deform_affine`) of an open lattice: the free discs scale
+/// exactly about the centre, and the neighbour list keeps up — after the lattice has closed
+/// by 15% every overlapping pair is a contact the world knows.
+#[test]
+fn affine_compaction_moves_free_discs_exactly_and_the_contacts_stay_complete() {
+    let mut w = World::new(vec![material::DiscType::thesis(1.0, 0.0)], Domain::Open).unwrap();
+    for i in 0..30 {
+        for j in 0..30 {
+            w.add_disc(2.3 * i as f64, 2.3 * j as f64, 0);
+        }
+    }
+    w.set_time_step_fraction(0.2).unwrap();
+    let c = [2.3 * 14.5, 2.3 * 14.5];
+    let before: Vec<[f64; 2]> = w.discs.kin.iter().map(|k| [k.x, k.y]).collect();
+    w.deform_affine([[-0.01, 0.002], [0.0, -0.01]], c);
+    for (k, p) in w.discs.kin.iter().zip(&before) {
+        let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
+        assert_eq!((k.x, k.y), (p[0] + (-0.01 * dx + 0.002 * dy), p[1] + (-0.01 * dy)));
+    }
+    for _ in 0..150 {
+        w.deform_affine([[-1e-3, 0.0], [0.0, -1e-3]], c);
+        w.step().unwrap();
+    }
+    let kin = &w.discs.kin;
+    let mut brute = Vec::new();
+    for i in 0..kin.len() {
+        for j in i + 1..kin.len() {
+            if (kin[i].x - kin[j].x).hypot(kin[i].y - kin[j].y) < kin[i].r + kin[j].r {
+                brute.push((i, j));
+            }
+        }
+    }
+    let mut known: Vec<(usize, usize)> = w.contacts().map(|c| (c.i.min(c.j), c.i.max(c.j))).collect();
+    known.sort_unstable();
+    assert!(brute.len() > 1000, "the lattice closed: {} overlaps", brute.len());
+    assert_eq!(known, brute);
+}

@@ -14,7 +14,9 @@ use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"DISCOCKP";
-const VERSION: u32 = 1;
+/// 2: the contact stress (4.16) is averaged over V_in (a run checkpointed under 1 would
+/// resume under a different servo measure, so it restarts instead).
+const VERSION: u32 = 2;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 

@@ -123,14 +123,20 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
     Ok(spec)
 }
 
+/// Version of the stored [`Sample`]: part of its key, so a database made by an older build
+/// never hands a sample of another layout (or prepared under other measures) to this one.
+/// 2: the servo measures (4.16) over V_in; frictionless compaction is homothetic;
+/// `Packing` gained `volume_in`, the report `core_stress_ratio`.
+const SAMPLE_FORMAT: u32 = 2;
+
 /// Prepared sample of a job, shared through the store by jobs with the same key (sample,
 /// material, fidelity and μ: the last compaction stage runs at the test's friction).
 fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
-    let key = format!("{}-mu{}", job.sample_key(), job.material.mu);
+    let key = format!("{}-mu{}-v{SAMPLE_FORMAT}", job.sample_key(), job.material.mu);
     let bytes = sink.sample(&key, &mut || {
         let s = sample::prepare(&spec).map_err(fatal)?;
-        tracing::info!(e0 = s.report.e0, gamma0 = s.report.gamma0, "prepared sample");
+        tracing::info!(e0 = s.report.e0, gamma0 = s.report.gamma0, core_stress_ratio = s.report.core_stress_ratio, "prepared sample");
         postcard::to_stdvec(&s).map_err(fatal)
     })?;
     postcard::from_bytes(&bytes).map_err(|e| JobError::Retryable(format!("stored sample is unreadable: {e}")))
@@ -201,6 +207,8 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
             // at 0.001–0.01 but over-constrain the sample: sin φ climbs to 0.63 by εt = 10%
             // with no steady state (a_n > 1), and 400 discs fail with an overlap error at 8.5%.
             motion: BoundaryMotion::Responsive,
+            // Tests load through the boundary only, as DISC did.
+            affine: false,
         },
         until,
         max_cycles,
@@ -275,6 +283,11 @@ fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<His
         void_ratio: opt(m.packing.void_ratio),
         l0: opt(m.packing.l0),
         max_unbalanced_ratio: opt(m.balance.ratio),
+        sigma_b_11: opt(m.boundary_stress[0][0]),
+        sigma_b_22: opt(m.boundary_stress[1][1]),
+        sigma_b_12: opt(m.boundary_stress[0][1]),
+        area: opt(m.packing.volume),
+        area_in: opt(m.packing.volume_in),
         quasi_static: Some(m.balance.quasi_static),
         ..Default::default()
     };
@@ -292,7 +305,7 @@ fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<His
         })
         .collect();
     let mut hist = Vec::new();
-    match disco_fabric::analyse(&vectors, bins, Some(m.packing.volume)) {
+    match disco_fabric::analyse(&vectors, bins, Some(m.packing.volume_in)) {
         Ok(a) => {
             e.f_n0 = opt(a.f_n0);
             e.a = opt(a.a);

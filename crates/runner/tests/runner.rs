@@ -168,7 +168,10 @@ async fn runs_all_jobs_once_and_queries_them() {
     let id = c.jobs[0].id.clone();
     let ex = query::extracts(&store.read, &id[..6]).await.unwrap();
     assert_eq!(ex.rows.len(), 20);
-    assert_eq!(ex.columns.len(), 34);
+    assert_eq!(ex.columns.len(), 39);
+    for c in ["sigma_b_11", "sigma_b_22", "sigma_b_12", "area", "area_in"] {
+        assert!(ex.columns.iter().any(|x| x == c), "column {c}");
+    }
     assert_eq!(ex.columns.last().unwrap(), "quasi_static");
     let cycles: Vec<i64> = col(&ex, "cycle").iter().map(|v| v.as_i64().unwrap()).collect();
     assert!(cycles.windows(2).all(|w| w[0] < w[1]));
