@@ -50,7 +50,7 @@ impl From<FidelityArg> for Fidelity {
     }
 }
 
-fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -103,10 +103,10 @@ pub fn run(
     rt.block_on(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;
-        if retry_failed {
-            if let Reply::Count(n) = store.writer.call(Op::RetryFailed { campaign: Some(c.name.clone()) }).await? {
-                eprintln!("re-queued {n} failed jobs");
-            }
+        if retry_failed
+            && let Reply::Count(n) = store.writer.call(Op::RetryFailed { campaign: Some(c.name.clone()) }).await?
+        {
+            eprintln!("re-queued {n} failed jobs");
         }
         eprintln!("campaign `{}`: {} jobs ({new} new) in {}", c.name, c.jobs.len(), db.display());
         let mut cfg = pool_config(workers, checkpoint_secs);

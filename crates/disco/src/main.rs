@@ -3,6 +3,8 @@
 mod cmd_bench;
 mod cmd_campaign;
 mod cmd_fabric;
+mod cmd_plot;
+mod plot;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -93,6 +95,13 @@ enum Cmd {
         #[command(subcommand)]
         what: QueryWhat,
     },
+    /// Plot a result table as an SVG file.
+    Plot {
+        #[arg(long)]
+        db: PathBuf,
+        #[command(subcommand)]
+        what: PlotWhat,
+    },
     /// Export every table of a database as CSV files into a directory.
     Export {
         #[arg(long)]
@@ -123,6 +132,30 @@ enum QueryWhat {
         job: String,
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_campaign::Format,
+    },
+}
+
+#[derive(Subcommand)]
+enum PlotWhat {
+    /// φ_max and φ_∞ against φμ = atan μ (degrees), one series per load path (and stiffness).
+    FrictionAngles {
+        /// SVG file to write (default: friction-angles.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Extract columns of one job against another column (`sin_phi` = |σt/σn| is derived).
+    Extracts {
+        #[arg(long)]
+        job: String,
+        /// Column on the horizontal axis.
+        #[arg(long, default_value = "eps_t")]
+        x: String,
+        /// Column(s) on the vertical axis, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "sin_phi")]
+        y: Vec<String>,
+        /// SVG file to write (default: extracts-JOB.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
     },
 }
 
@@ -163,6 +196,10 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Query { db, what } => match what {
             QueryWhat::FrictionAngles { format } => cmd_campaign::query_friction_angles(&db, format),
             QueryWhat::Extracts { job, format } => cmd_campaign::query_extracts(&db, &job, format),
+        },
+        Cmd::Plot { db, what } => match what {
+            PlotWhat::FrictionAngles { output } => cmd_plot::friction_angles(&db, output.as_deref()),
+            PlotWhat::Extracts { job, x, y, output } => cmd_plot::extracts(&db, &job, &x, &y, output.as_deref()),
         },
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
     }

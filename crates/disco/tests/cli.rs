@@ -46,7 +46,7 @@ fn fabric_reproduces_the_documented_example() {
     assert_eq!(v["contacts"], 400);
     let near = |k: &str, x: f64| (v[k].as_f64().unwrap() - x).abs() < 5e-7;
     assert!(near("a", 0.400000) && near("a_n", 0.493984) && near("a_t", 0.200552), "{v}");
-    assert!(near("f_n0", 1000.073121) && near("theta_a", 0.523599), "{v}");
+    assert!(near("f_n0", 1000.073121) && near("theta_a", std::f64::consts::FRAC_PI_6), "{v}");
 }
 
 #[test]
