@@ -19,7 +19,12 @@ fn main() {
     let seed: u64 = arg(4, "1").parse().expect("seed");
     let sizes = sizes::scaled(&sizes::named(&arg(5, "thesis-1000")).expect("shipped distribution"), n);
     let t = Instant::now();
-    let s = prepare(&SampleSpec::thesis(sizes, mu, seed)).expect("preparation");
+    // DISCO_KNR: kn·r of the discs (default the thesis's 3.75e10).
+    let env = |k: &str| std::env::var(k).ok().map(|v| v.parse::<f64>().expect(k));
+    let kn_r = env("DISCO_KNR").unwrap_or(3.75e10);
+    let mut spec = SampleSpec::thesis(sizes, mu, seed);
+    spec.kn_r = kn_r;
+    let s = prepare(&spec).expect("preparation");
     let r = &s.report;
     println!(
         "prepared {n} discs in {:.2}s: e0 {:.4} γ0 {:.3} a {:.4} σn {:.4e} ratio {:.1e} stage cycles {:?} {:?}",
@@ -34,7 +39,7 @@ fn main() {
     );
     let dt = s.world.params.dt;
     let l = Loading {
-        gain: suggested_gain(-2.0e6, 3.75e10, dt),
+        gain: suggested_gain(-2.0e6, kn_r, dt),
         integral_cycles: 1000,
         // DISCO_PRESCRIBED=1: boundary velocities imposed outright instead of DISC's response.
         motion: if std::env::var_os("DISCO_PRESCRIBED").is_some() { BoundaryMotion::Prescribed } else { BoundaryMotion::Responsive },
@@ -44,9 +49,14 @@ fn main() {
         // 2000 cycles) before every extract, as DISC could.
         relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::stage::Relax::default()),
         dynamic: None,
-        damping: Some(0.03),
+        // DISCO_DAMPING: global damping α as a fraction of 2/Δt_crit (default 0.03, the
+        // executor's).
+        damping: Some(env("DISCO_DAMPING").unwrap_or(0.03)),
     };
-    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(-2.0e6, 5e-7 / dt, eps_t, &l)], vec![]).expect("test");
+    // DISCO_RATE: ε̇t per cycle (default 5e-7, the thesis's; stiff discs need 5e-7/√10 for the
+    // same rate per unit time).
+    let rate = env("DISCO_RATE").unwrap_or(5e-7) / dt;
+    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(-2.0e6, rate, eps_t, &l)], vec![]).expect("test");
     let t = Instant::now();
     let c0 = run.world.cycle;
     let mut worst: f64 = 0.0;

@@ -11,7 +11,7 @@ use crate::world::World;
 pub fn tiling(n: usize) -> (usize, usize) {
     let n = n.max(2);
     for k in 1..=((n as f64).sqrt() as usize) {
-        if n % (k * k) == 0 && n / (k * k) <= 1000 {
+        if n.is_multiple_of(k * k) && n / (k * k) <= 1000 {
             return (n / (k * k), k);
         }
     }

@@ -81,7 +81,8 @@ pub struct SampleSpec {
     pub time_step_fraction: f64,
     /// Global damping α as a fraction of 2/Δt_crit (the smallest disc's contact frequency).
     pub damping: f64,
-    /// Cycle limit of each compaction stage.
+    /// Cycle limit of each compaction stage, for the thesis material (multiplied by
+    /// [`stiffness_scale`] for stiffer ones).
     pub max_cycles: u64,
 }
 
@@ -376,22 +377,39 @@ fn no_overlap(
 }
 
 /// The compaction stages (step 3) for a world with time step `dt`.
+/// Contact stiffness and density of the thesis material the compaction's cycle budgets were
+/// tuned on (kn·r = 3.75e10, ρ = 1).
+const REFERENCE_KN_R_OVER_DENSITY: f64 = 3.75e10;
+
+/// How many more cycles a compaction needs than for the thesis material: the ratio of contact
+/// frequencies √((kn·r/ρ) / (kn·r/ρ)_thesis), at least 1. Cycle budgets, ramps, extract
+/// intervals and the approach strain per cycle are scaled by it, so a stiffer material is
+/// compacted over the same physical time (in more, smaller steps) instead of being cut off
+/// at the thesis's cycle counts. Measured before this scaling (kn·r = 3.75e11, 1000 discs):
+/// the frictionless and friction stages both ran into their 200 000-cycle limits and the
+/// sample came out at σn = −5.5e5 instead of −2.0e6, with e0 = 0.26 against 0.19.
+pub fn stiffness_scale(spec: &SampleSpec) -> f64 {
+    ((spec.kn_r / spec.density) / REFERENCE_KN_R_OVER_DENSITY).sqrt().max(1.0)
+}
+
 pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     let sn = spec.sigma_n;
     let gain = suggested_gain(sn, spec.kn_r, dt);
     let motion = BoundaryMotion::Responsive;
-    let approach = -1e-5 / dt;
+    let scale = stiffness_scale(spec);
+    let cycles = |n: u64| (n as f64 * scale).round() as u64;
+    let approach = -1e-5 / scale / dt;
     let s11 = 2.0 * sn / (1.0 + spec.k0);
     let s22 = spec.k0 * s11;
     // Settling is judged over extracts whose spacing grows with the sample's diameter (the
     // time a disturbance needs to cross it): 2000 cycles for 400 discs.
     let discs: usize = spec.sizes.iter().map(|s| s.1).sum();
-    let every = (2000.0 * (discs as f64 / 400.0).sqrt().max(1.0)).round() as u64;
+    let every = cycles((2000.0 * (discs as f64 / 400.0).sqrt().max(1.0)).round() as u64);
     let stage = |name: &str, control: Control, until: Vec<EndCondition>, mu: f64| Stage {
         name: name.into(),
         control,
         until,
-        max_cycles: spec.max_cycles,
+        max_cycles: cycles(spec.max_cycles),
         extract_every: every,
         relax: None,
         mu: Some(mu),
@@ -401,14 +419,14 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     vec![
         stage(
             "compaction mode 1 (μ = 0)",
-            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: 1000, motion, affine: true },
+            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: cycles(1000), motion, affine: true },
             vec![EndCondition::MeanStressMagnitude(0.3 * sn)],
             0.0,
         ),
         stage(
             "hydrostatic servo (μ = 0)",
             // Frictionless compaction tolerates a 3× faster servo (measured: no overshoot).
-            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: 1000, motion, affine: true },
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: cycles(1000), motion, affine: true },
             vec![EndCondition::Compacted { tol: 0.01, window: 3, void_tol: 1e-3 }],
             0.0,
         ),
@@ -417,12 +435,12 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
             Control {
                 rate: [[0.0; 2]; 2],
                 servos: vec![
-                    Servo::ramp(Component::S11, s11, 2000),
-                    Servo::ramp(Component::S22, s22, 2000),
+                    Servo::ramp(Component::S11, s11, cycles(2000)),
+                    Servo::ramp(Component::S22, s22, cycles(2000)),
                     Servo::hold(Component::S12, 0.0),
                 ],
                 gain,
-                integral_cycles: 1000,
+                integral_cycles: cycles(1000),
                 motion,
                 affine: false,
             },
@@ -430,7 +448,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
             spec.mu,
         ),
         Stage {
-            relax: Some(Relax { damping_factor: 10.0, tol: 5e-3, max_cycles: 50_000 }),
+            relax: Some(Relax { damping_factor: 10.0, tol: 5e-3, max_cycles: cycles(50_000) }),
             ..stage(
                 "relaxation (boundary frozen)",
                 Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion, affine: false },
@@ -479,7 +497,7 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
                     let m = last.as_ref();
                     return Err(SampleError::NotConverged {
                         stage: names[stage].clone(),
-                        cycles: spec.max_cycles,
+                        cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
                         what: m.map_or(String::new(), |m| {
                             format!(
                                 "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
@@ -499,10 +517,14 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
     // is frozen (measured: 40% for 4000 discs). Servo and relax again until the relaxed
     // stress is within 2% of the target (at most 4 more rounds).
     let last_two = compaction_stages(spec, world.params.dt).split_off(2);
+    let off = |m: &Measurement| {
+        (m.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0))
+            .abs()
+            .max((m.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs())
+            / spec.sigma_n.abs()
+    };
     for _ in 0..4 {
-        let off = (final_state.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0)).abs()
-            .max((final_state.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs());
-        if off < 0.02 * spec.sigma_n.abs() {
+        if off(&final_state) < 0.02 {
             break;
         }
         let mut rerun = TestRun::new(world, apparatus, last_two.clone(), vec![])?;
@@ -516,6 +538,22 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
         })?;
         stage_cycles.push(rerun.stage_cycles);
         TestRun { world, apparatus, .. } = rerun;
+    }
+    // A sample that never reached its stress is not a sample of the test asked for: fail.
+    if off(&final_state) > 0.05 {
+        return Err(SampleError::NotConverged {
+            stage: "relaxation (boundary frozen)".into(),
+            cycles: world.cycle,
+            what: format!(
+                "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
+                 (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step fraction may help",
+                final_state.stress[0][0],
+                final_state.stress[1][1],
+                100.0 * off(&final_state),
+                spec.sigma_n,
+                final_state.balance.ratio
+            ),
+        });
     }
     let p = packing(&world, &apparatus.boundary);
     let b = &apparatus.boundary;

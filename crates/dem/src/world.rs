@@ -366,7 +366,7 @@ impl World {
                 }
             }
         }
-        if self.health.check_every > 0 && cycle % self.health.check_every == 0 {
+        if self.health.check_every > 0 && cycle.is_multiple_of(self.health.check_every) {
             self.check_overlaps()?;
         }
         Ok(())

@@ -624,3 +624,34 @@ fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
     assert!(matches!(run.advance(10_000).unwrap(), Event::Finished(_)));
     assert!(run.end_stage_external(0).is_err(), "finished tests have no stage to end");
 }
+
+/// Ten times stiffer discs need √10 more cycles for the same compaction: the preparation
+/// scales its budgets, so the sample still reaches its stress (before the scaling a 1000-disc
+/// sample stopped at σn = −5.5e5 of −2.0e6 and e0 = 0.26).
+#[test]
+fn a_stiff_sample_is_compacted_to_its_stress() {
+    let mut sp = spec(200, 0.5, 3);
+    sp.kn_r = 3.75e11;
+    assert!((sample::stiffness_scale(&sp) - 10f64.sqrt()).abs() < 1e-12);
+    let s = cached_prepare(&sp);
+    let m = &s.report.final_state;
+    eprintln!("stiff 200 discs: e0 {:.4} γ0 {:.3} σn {:.4e} stages {:?}", s.report.e0, s.report.gamma0, m.stress_inv.sigma_n, s.report.stage_cycles);
+    assert!((m.stress_inv.sigma_n - SIGMA_N).abs() < 0.05 * SIGMA_N.abs(), "σn {:.4e}", m.stress_inv.sigma_n);
+    assert!(m.balance.quasi_static);
+}
+
+/// A preparation cut short (a 3000-cycle budget) does not hand back an under-stressed sample.
+#[test]
+fn a_sample_that_does_not_reach_its_stress_is_an_error() {
+    let mut sp = spec(200, 0.5, 3);
+    sp.max_cycles = 3000;
+    match prepare(&sp) {
+        Err(e @ sample::SampleError::NotConverged { .. }) => {
+            let msg = e.to_string();
+            eprintln!("{msg}");
+            assert!(msg.contains("did not converge"), "{msg}");
+        }
+        Err(e) => panic!("another error: {e}"),
+        Ok(s) => panic!("accepted a sample at σn {:.4e}", s.report.final_state.stress_inv.sigma_n),
+    }
+}

@@ -137,7 +137,7 @@ impl CheckpointDir {
                 Some((cyc, p))
             })
             .collect();
-        v.sort_by(|a, b| b.0.cmp(&a.0));
+        v.sort_by_key(|x| std::cmp::Reverse(x.0));
         v
     }
 

@@ -110,22 +110,25 @@ fn sizes_of(job: &JobSpec) -> Result<Vec<(f64, usize)>, JobError> {
     })
 }
 
+/// The sample a job starts from: prepared at the standard step whatever the job's fidelity
+/// (a static packing does not depend on the step it was made with, and sharing it keeps
+/// fidelities comparable); the job's own step is set after loading.
 fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
-    let plan = FidelityPlan::of(job.fidelity);
     let mut spec = sample::SampleSpec::thesis(sizes_of(job)?, job.material.mu, job.sample.seed);
     spec.density = job.material.density.unwrap_or(DENSITY);
     spec.kn_r = job.material.kn_r;
     spec.ks_over_kn = job.material.ks_over_kn;
     spec.sigma_n = job.sample.sigma_n;
     spec.k0 = job.sample.k0;
-    spec.time_step_fraction = plan.frac;
+    spec.time_step_fraction = FRAC_STANDARD;
     spec.validate().map_err(fatal)?;
     Ok(spec)
 }
 
 /// Version of the stored [`Sample`]: part of its key, so a database made by an older build
 /// never hands a sample of another layout (or prepared under other measures) to this one.
-/// 2: the servo measures (4.16) over V_in; frictionless compaction is homothetic;
+/// 2: the servo measures (4.16) over V_in; frictionless compaction is homothetic; one
+/// sample serves every fidelity;
 /// `Packing` gained `volume_in`, the report `core_stress_ratio`.
 const SAMPLE_FORMAT: u32 = 2;
 
@@ -245,6 +248,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
         t.cohesion = job.material.cohesion;
     }
     world.params.beta = job.material.beta.unwrap_or(0.0);
+    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
     world.invalidate();
     let (crit, _) = world.critical_time_step();
     let dt_standard = FRAC_STANDARD * crit;
@@ -391,6 +395,8 @@ impl Executor for PhysicsExecutor {
                 s
             }
         };
+        // Wall time of the loading alone (the sample is ready), for the job log.
+        let (t0, c0) = (std::time::Instant::now(), st.run.cycle());
         loop {
             let cycle = st.run.cycle();
             if sink.should_stop() {
@@ -433,6 +439,7 @@ impl Executor for PhysicsExecutor {
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    tracing::info!(stage, cycles = now - st.stage_start, wall_s = t0.elapsed().as_secs_f64(), "stage done");
                     sink.stage(StageEvent {
                         index: stage as u32,
                         name: stage_name(&st.run, stage),
@@ -459,6 +466,8 @@ impl Executor for PhysicsExecutor {
         }
         let now = st.run.cycle();
         sink.progress(now, now);
+        // (Since this process took the job up, if it resumed one.)
+        tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
         Ok(summarise(&st.extracts))
     }
 }

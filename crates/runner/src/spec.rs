@@ -184,14 +184,15 @@ pub struct JobSpec {
 impl JobSpec {
     /// Key of the prepared sample this job starts from: the sample spec plus the contact
     /// stiffness it was compacted with. Friction is deliberately left out (compaction runs at
-    /// μ = 0; the executor does the final equilibrium at the job's μ after loading it).
+    /// μ = 0; the executor does the final equilibrium at the job's μ after loading it), and so
+    /// is the fidelity: every fidelity starts from the same sample (prepared at the standard
+    /// step), so comparing fidelities measures the loading, not sample-to-sample scatter.
     pub fn sample_key(&self) -> String {
         let v = serde_json::json!({
             "sample": self.sample,
             "kn_r": self.material.kn_r,
             "ks_over_kn": self.material.ks_over_kn,
             "density": self.material.density,
-            "fidelity": self.fidelity.as_str(),
         });
         crate::identity::hash_hex(&v, 16)
     }
