@@ -133,13 +133,21 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 const SAMPLE_FORMAT: u32 = 2;
 
 /// Prepared sample of a job, shared through the store by jobs with the same key (sample,
-/// material, fidelity and μ: the last compaction stage runs at the test's friction).
+/// material and μ: the last compaction stage runs at the test's friction).
 fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = format!("{}-mu{}-v{SAMPLE_FORMAT}", job.sample_key(), job.material.mu);
     let bytes = sink.sample(&key, &mut || {
+        let t = std::time::Instant::now();
         let s = sample::prepare(&spec).map_err(fatal)?;
-        tracing::info!(e0 = s.report.e0, gamma0 = s.report.gamma0, core_stress_ratio = s.report.core_stress_ratio, "prepared sample");
+        tracing::info!(
+            e0 = s.report.e0,
+            gamma0 = s.report.gamma0,
+            core_stress_ratio = s.report.core_stress_ratio,
+            stage_cycles = ?s.report.stage_cycles,
+            wall_s = t.elapsed().as_secs_f64(),
+            "prepared sample"
+        );
         postcard::to_stdvec(&s).map_err(fatal)
     })?;
     postcard::from_bytes(&bytes).map_err(|e| JobError::Retryable(format!("stored sample is unreadable: {e}")))
