@@ -45,7 +45,7 @@ const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// "Became dynamic" (METHOD §4: DISC stopped such tests): at [`DYNAMIC_EXTRACTS`] extracts in a
 /// row, the largest out-of-balance force of an interior disc exceeds the largest contact
 /// force. Judged at extracts, not every control update, so a stage's starting transient does
-/// not count; measured on campaigns/pure-shear.toml the ratio runs 0.17–0.74 while shearing
+/// not count; measured on campaigns/pure-shear.toml the ratio runs 0.08–0.88 while shearing
 /// quasi-statically with responsive boundary discs (0.03–0.05 after relaxation).
 const DYNAMIC_RATIO: f64 = 1.0;
 const DYNAMIC_EXTRACTS: u32 = 3;
@@ -213,10 +213,11 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
             integral_cycles: cycles(SERVO_INTEGRAL_CYCLES),
             // DISC's mode: boundary discs get ε̇(x − x_c), then respond to their own forces.
             // Measured (campaigns/pure-shear.toml, 1000 discs, to εt = 10%): sin φ peaks at
-            // 0.43 and settles at 0.41–0.42 (steady state found), σn within 0.6%, θσ at
-            // 0.78–0.79. Prescribed boundary velocities instead keep the out-of-balance ratio
-            // at 0.001–0.01 but over-constrain the sample: sin φ climbs to 0.63 by εt = 10%
-            // with no steady state (a_n > 1), and 400 discs fail with an overlap error at 8.5%.
+            // 0.45 (εt 3.3%) and falls to 0.39, σn within 0.7%, θσ at 0.77–0.79. Prescribed
+            // boundary velocities instead keep the out-of-balance ratio at 0.001–0.01 but
+            // over-constrain the sample (measured before V_in and homothetic compaction): sin φ
+            // climbs to 0.63 by εt = 10% with no steady state (a_n > 1), and 400 discs fail
+            // with an overlap error at 8.5%.
             motion: BoundaryMotion::Responsive,
             // Tests load through the boundary only, as DISC did.
             affine: false,
