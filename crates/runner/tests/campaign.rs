@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use disco_runner::spec::Fidelity;
 use disco_runner::{Campaign, CampaignError};
 
 const BASE: &str = r#"
@@ -275,4 +276,9 @@ fn table_5_1_example_expands_to_16_tests() {
     assert_ne!(j("1003").id, j("1011").id);
     let s = j("1015").stages[0].servo.unwrap();
     assert_eq!((s.s11, s.s22), (Some(-2.0e6), Some(-2.0e6)));
+    // Every fidelity of a job starts from the same sample (but is another job).
+    let draft = Campaign::load(&p, Some(Fidelity::Draft)).unwrap();
+    let d = draft.jobs.iter().find(|j| j.test.as_deref() == Some("1003")).unwrap();
+    assert_eq!(d.sample_key(), j("1003").sample_key());
+    assert_ne!(d.id, j("1003").id);
 }
