@@ -91,8 +91,8 @@ pub fn strain_invariants(e: &Tensor) -> StrainInvariants {
 /// two boundary discs are left out, and a boundary disc's side of its contacts is not counted.
 /// V_in is the area those discs fill, the hull polygon inset by one boundary-disc radius
 /// ([`Boundary::inner_area`], which says why); with it (4.16) agrees with the boundary-force
-/// stress (2.5) to 0.3–2% in static equilibrium at 400–1000 discs, where dividing by the hull
-/// area V was 6–9% low.
+/// stress (2.5) to 0.9–1.7% in static equilibrium at 400–4000 discs, where dividing by the
+/// hull area V was 8.1% (400) to 2.1% (4000) low (`examples/boundary_layer.rs`).
 pub fn contact_stress(w: &World, b: &Boundary) -> Tensor {
     let mut s = [[0.0; 2]; 2];
     let kin = &w.discs.kin;

@@ -196,7 +196,7 @@ impl Boundary {
     /// boundary-disc radius inside the polygon through the boundary centres; the strip between
     /// holds the boundary discs' inner halves, whose own contacts (4.16) leaves out. Dividing by
     /// the whole V instead under-reports the stress by the strip's share, 2 r̄_b / R ∝ 1/√N
-    /// (6–7% at 1000 discs). The hull area V itself stays the sample area for the void ratio
+    /// (4.6% at 1000 discs). The hull area V itself stays the sample area for the void ratio
     /// and for the strain (4.17). A degenerate boundary (fewer than 3 vertices, or so few discs
     /// that the inset vanishes) keeps V.
     pub fn inner_area(&self, w: &World) -> f64 {

@@ -74,6 +74,8 @@ pub struct Control {
     /// the boundary moves; sample preparation uses it in its frictionless stages because
     /// boundary-driven compaction of a few thousand discs leaves a loose core (measured at
     /// 4000 discs: σn within 0.3 R at 19% of the sample's; `examples/boundary_layer.rs`).
+    /// Meant for frictionless stages: the shear increments of the contact law (4.5) come from
+    /// velocities, so they do not see the affine part of the motion.
     #[serde(default)]
     pub affine: bool,
 }

@@ -376,7 +376,6 @@ fn no_overlap(
     })
 }
 
-/// The compaction stages (step 3) for a world with time step `dt`.
 /// Contact stiffness and density of the thesis material the compaction's cycle budgets were
 /// tuned on (kn·r = 3.75e10, ρ = 1).
 const REFERENCE_KN_R_OVER_DENSITY: f64 = 3.75e10;
@@ -392,6 +391,7 @@ pub fn stiffness_scale(spec: &SampleSpec) -> f64 {
     ((spec.kn_r / spec.density) / REFERENCE_KN_R_OVER_DENSITY).sqrt().max(1.0)
 }
 
+/// The compaction stages (step 3) for a world with time step `dt`.
 pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     let sn = spec.sigma_n;
     let gain = suggested_gain(sn, spec.kn_r, dt);

@@ -346,7 +346,7 @@ fn boundary_layer(s: &Sample) -> (f64, f64) {
 }
 
 /// The boundary-layer term (the difference with (4.16) taken over the whole polygon) shrinks
-/// with the sample: 18% at 200 discs, 5.5% at 1000 (∝ 1/√N predicts a factor √5 ≈ 2.2). With
+/// with the sample: 14.6% at 200 discs, 5.1% at 1000 (∝ 1/√N predicts a factor √5 ≈ 2.2). With
 /// the layer's area taken out, (4.16) and (2.5) agree within 3% at the thesis's size.
 #[test]
 fn the_boundary_layer_difference_shrinks_with_sample_size() {
