@@ -422,13 +422,24 @@ pub fn sub_assembly(w: &World, c: &Circle) -> SubMeasurement {
 }
 
 /// Quasi-static indicators (METHOD §4): the largest out-of-balance force on a free disc over
-/// the largest contact force, and the largest disc speed.
+/// the largest contact force, and the largest disc speed; and, as PFC reports it, the mean
+/// out-of-balance force over the mean contact force.
+///
+/// The largest is a statistic of the worst disc, and while shearing that disc is nearly always
+/// on the rim: measured on a 1000-disc pure-shear test (εt 0–3%), the worst four discs sat at
+/// ρ/R = 0.96–1.0 inside pockets of the hull, with 2–3 loaded contacts and no boundary disc
+/// holding them, at 0.13–0.37 of the largest contact force, while the mean ratio was 0.03
+/// (0.05–0.07 over `campaigns/pure-shear.toml`, whose largest ratio runs 0.08–0.88).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Balance {
     pub max_unbalanced: f64,
     pub max_contact_force: f64,
     /// max_unbalanced / max_contact_force.
     pub ratio: f64,
+    /// Mean out-of-balance force of the free discs over the mean normal force of the loaded
+    /// contacts.
+    #[serde(default)]
+    pub mean_ratio: f64,
     pub max_speed: f64,
     /// ratio < 1% (DISC's criterion).
     pub quasi_static: bool,
@@ -437,18 +448,23 @@ pub struct Balance {
 /// Out-of-balance of the interior (non-boundary) discs: boundary discs carry the apparatus
 /// force, so their resultant is not an imbalance.
 pub fn balance(w: &World, b: &Boundary) -> Balance {
-    let mut fu = 0.0f64;
+    let (mut fu, mut fu_sum, mut free) = (0.0f64, 0.0, 0usize);
     let mut vmax = 0.0f64;
     for (k, f) in w.discs.force.iter().enumerate() {
         let d = &w.discs.kin[k];
         vmax = vmax.max(d.vx.hypot(d.vy));
         if !b.is_boundary[k] {
-            fu = fu.max(f[0].hypot(f[1]));
+            let u = f[0].hypot(f[1]);
+            fu = fu.max(u);
+            fu_sum += u;
+            free += 1;
         }
     }
     let fc = w.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+    let (fn_sum, loaded) = w.pairs.out.iter().filter(|o| o.fn_ > 0.0).fold((0.0, 0usize), |(s, n), o| (s + o.fn_, n + 1));
     let ratio = if fc > 0.0 { fu / fc } else { f64::INFINITY };
-    Balance { max_unbalanced: fu, max_contact_force: fc, ratio, max_speed: vmax, quasi_static: ratio < 0.01 }
+    let mean_ratio = if fn_sum > 0.0 && free > 0 { (fu_sum / free as f64) / (fn_sum / loaded as f64) } else { f64::INFINITY };
+    Balance { max_unbalanced: fu, max_contact_force: fc, ratio, mean_ratio, max_speed: vmax, quasi_static: ratio < 0.01 }
 }
 
 /// Everything recorded at one data extract.

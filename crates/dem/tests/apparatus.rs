@@ -383,6 +383,8 @@ fn the_dense_isotropic_sample_is_isotropic_and_quasi_static() {
     let core = s.report.core_stress_ratio;
     assert!((core - 1.0).abs() < 0.1, "σn within half the radius / σn of the sample: {core:.3}");
     assert!(m.balance.quasi_static && m.balance.ratio < 0.01);
+    eprintln!("mean out-of-balance ratio {:.2e}", m.balance.mean_ratio);
+    assert!(m.balance.mean_ratio > 0.0 && m.balance.mean_ratio < 0.01, "mean ratio {:.2e}", m.balance.mean_ratio);
     // Speeds: under 1e-5 of the smallest radius per cycle.
     assert!(m.balance.max_speed * s.world.params.dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
     assert!(shared().report.final_state.balance.quasi_static, "the 400-disc sample too");

@@ -296,6 +296,7 @@ fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<His
         void_ratio: opt(m.packing.void_ratio),
         l0: opt(m.packing.l0),
         max_unbalanced_ratio: opt(m.balance.ratio),
+        mean_unbalanced_ratio: opt(m.balance.mean_ratio),
         sigma_b_11: opt(m.boundary_stress[0][0]),
         sigma_b_22: opt(m.boundary_stress[1][1]),
         sigma_b_12: opt(m.boundary_stress[0][1]),

@@ -45,6 +45,7 @@ extract_struct!(
     void_ratio, l0, f_n0, a, theta_a, b, theta_b, a_n, theta_f, a_t, theta_t, a_w, sigma_n_pred,
     sigma_t_pred, a_sigma_pred, sigma_n_hist, sigma_t_hist, err_sigma_n_pct, err_sigma_t_pct,
     err_a_sigma_pct, max_unbalanced_ratio, sigma_b_11, sigma_b_22, sigma_b_12, area, area_in,
+    mean_unbalanced_ratio,
 );
 
 /// One orientation bin of the contact histograms at an extract (the cycle is the extract's).
