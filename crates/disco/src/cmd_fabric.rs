@@ -111,36 +111,36 @@ fn opt(x: Option<f64>, width: usize, prec: usize) -> String {
 }
 
 fn table_2d(out: &mut impl Write, a: &Analysis) -> std::io::Result<()> {
-    let c = a.coefficients();
+    let c = a.coefficients;
     let rows: [(&str, String, &str); 14] = [
         ("contacts", a.contacts.to_string(), "contact vectors M_V"),
         (
             "a",
-            format!("{:.6}", a.a),
+            format!("{:.6}", c.a),
             "E(θ) = (1/2π)(1 + a cos 2(θ−θa) + b cos 4(θ−θb))  (3.17–3.18)",
         ),
-        ("theta_a", deg(a.theta_a), ""),
-        ("b", format!("{:.6}", a.b), ""),
-        ("theta_b", deg(a.theta_b), ""),
+        ("theta_a", deg(c.theta_a), ""),
+        ("b", format!("{:.6}", c.b), ""),
+        ("theta_b", deg(c.theta_b), ""),
         (
             "a_n",
-            format!("{:.6}", a.a_n),
+            format!("{:.6}", c.a_n),
             "f̄n(θ) = f_n0 (1 + a_n cos 2(θ−θf))  (3.31–3.32)",
         ),
-        ("theta_f", deg(a.theta_f), ""),
+        ("theta_f", deg(c.theta_f), ""),
         (
             "a_t",
-            format!("{:.6}", a.a_t),
+            format!("{:.6}", c.a_t),
             "f̄t(θ) = f_n0 (a_w − a_t sin 2(θ−θt))  (3.37–3.38)",
         ),
-        ("theta_t", deg(a.theta_t), ""),
-        ("a_w", format!("{:.6}", a.a_w), "(3.36)"),
+        ("theta_t", deg(c.theta_t), ""),
+        ("a_w", format!("{:.6}", c.a_w), "(3.36)"),
         (
             "f_n0",
-            format!("{:.6}", a.f_n0),
+            format!("{:.6}", c.f_n0),
             "F_N,kk (3.33), positive in compression",
         ),
-        ("l0", format!("{:.6}", a.l0), "mean contact-vector length"),
+        ("l0", format!("{:.6}", c.l0), "mean contact-vector length"),
         (
             "a_sigma",
             format!("{:.6}", a.contact_a_sigma),

@@ -24,24 +24,10 @@ pub const MAX_HARMONIC: u32 = 8;
 pub struct Analysis {
     /// Number of contact vectors M_V.
     pub contacts: usize,
-    /// Contact-normal anisotropy a ≥ 0 and θa ∈ [0, π) (3.17–3.18).
-    pub a: f64,
-    pub theta_a: f64,
-    /// Fourth-order coefficient b ≥ 0 and θb ∈ [0, π/2).
-    pub b: f64,
-    pub theta_b: f64,
-    /// Normal-force anisotropy a_n ≥ 0, θf ∈ [0, π) (3.31–3.32).
-    pub a_n: f64,
-    pub theta_f: f64,
-    /// Shear-force anisotropy a_t ≥ 0, θt ∈ [0, π) (3.37–3.38).
-    pub a_t: f64,
-    pub theta_t: f64,
-    /// a_ω (3.36).
-    pub a_w: f64,
-    /// f_n0 = F_N,kk (3.33), positive in compression.
-    pub f_n0: f64,
-    /// Mean contact-vector length l̄0.
-    pub l0: f64,
+    /// The coefficients of anisotropy (a, θa, b, θb, a_n, θf, a_t, θt, a_ω, f_n0, l̄0), flat in
+    /// JSON (the INTERFACE keys).
+    #[serde(flatten)]
+    pub coefficients: Coefficients,
     /// Number of orientation bins used.
     pub bins: usize,
     /// Harmonics of orders 2, 4, 6, 8 (3.17–3.18).
@@ -117,17 +103,7 @@ pub fn analyse(
     let stress = volume.map(|v| contact_stress(contacts, v));
     Ok(Analysis {
         contacts: contacts.len(),
-        a: normals.a,
-        theta_a: normals.theta_a,
-        b: normals.b,
-        theta_b: normals.theta_b,
-        a_n: forces.a_n,
-        theta_f: forces.theta_f,
-        a_t: forces.a_t,
-        theta_t: forces.theta_t,
-        a_w: forces.a_w,
-        f_n0: forces.f_n0,
-        l0,
+        coefficients,
         bins,
         harmonics: harmonics(contacts, MAX_HARMONIC),
         fabric: fabric_tensor(contacts, volume),
@@ -148,23 +124,6 @@ pub fn analyse(
 }
 
 impl Analysis {
-    /// The INTERFACE coefficients as one value (input of the prediction functions).
-    pub fn coefficients(&self) -> Coefficients {
-        Coefficients {
-            a: self.a,
-            theta_a: self.theta_a,
-            b: self.b,
-            theta_b: self.theta_b,
-            a_n: self.a_n,
-            theta_f: self.theta_f,
-            a_t: self.a_t,
-            theta_t: self.theta_t,
-            a_w: self.a_w,
-            f_n0: self.f_n0,
-            l0: self.l0,
-        }
-    }
-
     /// Percent errors of the predictions against a measured stress tensor (tension positive),
     /// e.g. the boundary-controlled sample's measured σ. `None` if the analysis had no volume.
     pub fn compare(&self, measured: &Tensor2) -> Option<StressComparison> {

@@ -25,22 +25,22 @@ fn analysis_matches_the_readme() {
     assert_eq!(r.contacts, 400);
     // The README's table, 6 decimals.
     let documented = [
-        ("a", r.a, 0.400000),
-        ("theta_a", r.theta_a, 0.523599),
-        ("b", r.b, 0.100000),
-        ("theta_b", r.theta_b, 0.392699),
-        ("a_n", r.a_n, 0.493984),
-        ("theta_f", r.theta_f, 0.521815),
-        ("a_t", r.a_t, 0.200552),
-        ("theta_t", r.theta_t, 2.096362),
-        ("a_w", r.a_w, -0.001077),
-        ("f_n0", r.f_n0, 1000.073121),
-        ("l0", r.l0, 0.999622),
+        ("a", r.coefficients.a, 0.400000),
+        ("theta_a", r.coefficients.theta_a, 0.523599),
+        ("b", r.coefficients.b, 0.100000),
+        ("theta_b", r.coefficients.theta_b, 0.392699),
+        ("a_n", r.coefficients.a_n, 0.493984),
+        ("theta_f", r.coefficients.theta_f, 0.521815),
+        ("a_t", r.coefficients.a_t, 0.200552),
+        ("theta_t", r.coefficients.theta_t, 2.096362),
+        ("a_w", r.coefficients.a_w, -0.001077),
+        ("f_n0", r.coefficients.f_n0, 1000.073121),
+        ("l0", r.coefficients.l0, 0.999622),
         ("a_sigma (contacts)", r.contact_a_sigma, 0.506957),
-        ("a_sigma_pred (3.46)", r.coefficients().a_sigma(), 0.547266),
+        ("a_sigma_pred (3.46)", r.coefficients.a_sigma(), 0.547266),
         (
             "a_sigma_pred_coaxial (3.47)",
-            r.coefficients().a_sigma_coaxial(),
+            r.coefficients.a_sigma_coaxial(),
             0.547268,
         ),
     ];
@@ -52,5 +52,5 @@ fn analysis_matches_the_readme() {
     }
     // The design it was built from (tests/common/example_set.rs), for the reader's confidence:
     // quantile sampling reproduces E exactly, the forces within their scatter.
-    assert!((r.a_n - 0.5).abs() < 0.01 && (r.a_t - 0.2).abs() < 0.01);
+    assert!((r.coefficients.a_n - 0.5).abs() < 0.01 && (r.coefficients.a_t - 0.2).abs() < 0.01);
 }

@@ -35,16 +35,16 @@ fn population_target(d: &Design) -> disco_fabric::ForceCoefficients {
 /// Errors of one analysis: [a, θa, b, θb, a_n, θf, a_t, θt, a_w, f_n0/target − 1].
 fn errors(an: &Analysis, d: &Design, t: &disco_fabric::ForceCoefficients) -> [f64; 10] {
     [
-        an.a - d.a,
-        angle_distance(an.theta_a, d.theta_a, PI),
-        an.b - d.b,
-        angle_distance(an.theta_b, d.theta_b, PI / 2.0),
-        an.a_n - t.a_n,
-        angle_distance(an.theta_f, t.theta_f, PI),
-        an.a_t - t.a_t,
-        angle_distance(an.theta_t, t.theta_t, PI),
-        an.a_w - t.a_w,
-        an.f_n0 / t.f_n0 - 1.0,
+        an.coefficients.a - d.a,
+        angle_distance(an.coefficients.theta_a, d.theta_a, PI),
+        an.coefficients.b - d.b,
+        angle_distance(an.coefficients.theta_b, d.theta_b, PI / 2.0),
+        an.coefficients.a_n - t.a_n,
+        angle_distance(an.coefficients.theta_f, t.theta_f, PI),
+        an.coefficients.a_t - t.a_t,
+        angle_distance(an.coefficients.theta_t, t.theta_t, PI),
+        an.coefficients.a_w - t.a_w,
+        an.coefficients.f_n0 / t.f_n0 - 1.0,
     ]
 }
 
@@ -135,39 +135,39 @@ fn rotation_shifts_directions_and_keeps_amplitudes() {
         let rotated: Vec<_> = set.iter().map(|c| c.rotated(alpha)).collect();
         let r = analyse(&rotated, BINS, None).unwrap();
         assert!(
-            (r.a - base.a).abs() < 1e-12 && (r.b - base.b).abs() < 1e-12,
+            (r.coefficients.a - base.coefficients.a).abs() < 1e-12 && (r.coefficients.b - base.coefficients.b).abs() < 1e-12,
             "alpha {alpha}"
         );
-        assert!(angle_distance(r.theta_a, base.theta_a + alpha, PI) < 1e-9);
-        assert!(angle_distance(r.theta_b, base.theta_b + alpha, PI / 2.0) < 1e-9);
+        assert!(angle_distance(r.coefficients.theta_a, base.coefficients.theta_a + alpha, PI) < 1e-9);
+        assert!(angle_distance(r.coefficients.theta_b, base.coefficients.theta_b + alpha, PI / 2.0) < 1e-9);
         assert!(
-            (r.a_n - base.a_n).abs() < force_tol,
+            (r.coefficients.a_n - base.coefficients.a_n).abs() < force_tol,
             "alpha {alpha}: a_n {} vs {}",
-            r.a_n,
-            base.a_n
+            r.coefficients.a_n,
+            base.coefficients.a_n
         );
         assert!(
-            (r.a_t - base.a_t).abs() < force_tol,
+            (r.coefficients.a_t - base.coefficients.a_t).abs() < force_tol,
             "alpha {alpha}: a_t {} vs {}",
-            r.a_t,
-            base.a_t
+            r.coefficients.a_t,
+            base.coefficients.a_t
         );
-        assert!((r.a_w - base.a_w).abs() < force_tol);
-        assert!((r.f_n0 / base.f_n0 - 1.0).abs() < force_tol);
+        assert!((r.coefficients.a_w - base.coefficients.a_w).abs() < force_tol);
+        assert!((r.coefficients.f_n0 / base.coefficients.f_n0 - 1.0).abs() < force_tol);
         let dir_tol = if force_tol < 1e-6 { 1e-9 } else { 0.05 };
         assert!(
-            angle_distance(r.theta_f, base.theta_f + alpha, PI) < dir_tol,
+            angle_distance(r.coefficients.theta_f, base.coefficients.theta_f + alpha, PI) < dir_tol,
             "alpha {alpha}"
         );
         assert!(
-            angle_distance(r.theta_t, base.theta_t + alpha, PI) < dir_tol,
+            angle_distance(r.coefficients.theta_t, base.coefficients.theta_t + alpha, PI) < dir_tol,
             "alpha {alpha}"
         );
         // Reported ranges of the INTERFACE.
-        for th in [r.theta_a, r.theta_f, r.theta_t] {
+        for th in [r.coefficients.theta_a, r.coefficients.theta_f, r.coefficients.theta_t] {
             assert!((0.0..PI).contains(&th));
         }
-        assert!((0.0..PI / 2.0).contains(&r.theta_b));
+        assert!((0.0..PI / 2.0).contains(&r.coefficients.theta_b));
     }
 }
 
@@ -176,15 +176,15 @@ fn fabric_tensor_anisotropy_equals_fourier_a() {
     // (3.15) a = 4 R_t / R_kk is the same number as |a_2| of (3.17–3.18).
     let set = Design::general().sample(5_000, 3);
     let r = analyse(&set, BINS, Some(123.0)).unwrap();
-    assert!((r.fabric.a - r.a).abs() < 1e-12);
-    assert!(angle_distance(r.fabric.theta_r, r.theta_a, PI) < 1e-9);
+    assert!((r.fabric.a - r.coefficients.a).abs() < 1e-12);
+    assert!(angle_distance(r.fabric.theta_r, r.coefficients.theta_a, PI) < 1e-9);
     let rr = r.fabric.r.unwrap();
     assert!((rr[0][0] + rr[1][1] - 5_000.0 / 123.0).abs() < 1e-9);
     assert_eq!(r.m_v, Some(5_000.0 / 123.0));
     // The harmonics list starts with a and b.
     assert!(
-        (r.harmonics[0].amplitude - r.a).abs() < 1e-15
-            && (r.harmonics[1].amplitude - r.b).abs() < 1e-15
+        (r.harmonics[0].amplitude - r.coefficients.a).abs() < 1e-15
+            && (r.harmonics[1].amplitude - r.coefficients.b).abs() < 1e-15
     );
     // Sixth and eighth orders are absent from the design: sampling noise only.
     assert!(r.harmonics[2].amplitude < 0.06 && r.harmonics[3].amplitude < 0.06);

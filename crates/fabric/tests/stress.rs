@@ -20,7 +20,7 @@ fn coaxial_set_predicts_half_sum_of_anisotropies() {
         let volume = 1.0e4;
         let r = analyse(&d.sample(m, seed), 36, Some(volume)).unwrap();
         let p = r.prediction.as_ref().unwrap();
-        let half_sum = 0.5 * (r.a + r.a_n + r.a_t);
+        let half_sum = 0.5 * (r.coefficients.a + r.coefficients.a_n + r.coefficients.a_t);
         // (3.47) is ½(a + a_n + a_t) of the measured coefficients, and the general (3.46)
         // agrees with it because the recovered directions are coaxial within sampling error.
         assert!((p.a_sigma_pred_coaxial - half_sum).abs() < 1e-15);

@@ -321,16 +321,17 @@ fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<His
     let mut hist = Vec::new();
     match disco_fabric::analyse(&vectors, bins, Some(m.packing.volume_in)) {
         Ok(a) => {
-            e.f_n0 = opt(a.f_n0);
-            e.a = opt(a.a);
-            e.theta_a = opt(a.theta_a);
-            e.b = opt(a.b);
-            e.theta_b = opt(a.theta_b);
-            e.a_n = opt(a.a_n);
-            e.theta_f = opt(a.theta_f);
-            e.a_t = opt(a.a_t);
-            e.theta_t = opt(a.theta_t);
-            e.a_w = opt(a.a_w);
+            let c = &a.coefficients;
+            e.f_n0 = opt(c.f_n0);
+            e.a = opt(c.a);
+            e.theta_a = opt(c.theta_a);
+            e.b = opt(c.b);
+            e.theta_b = opt(c.theta_b);
+            e.a_n = opt(c.a_n);
+            e.theta_f = opt(c.theta_f);
+            e.a_t = opt(c.a_t);
+            e.theta_t = opt(c.theta_t);
+            e.a_w = opt(c.a_w);
             if let Some(p) = &a.prediction {
                 e.sigma_n_pred = opt(p.sigma_n_pred);
                 e.sigma_t_pred = opt(p.sigma_t_pred);
