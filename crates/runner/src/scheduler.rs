@@ -455,10 +455,8 @@ async fn run_one(sh: &Arc<Shared>, c: store::Claimed) -> Result<(), StoreError> 
         let jid = id.clone();
         let _ = tokio::task::spawn_blocking(move || ck.remove_job(&jid)).await;
     }
-    if is_final {
-        if let Some(pb) = &sh.overall {
-            pb.inc(1);
-        }
+    if is_final && let Some(pb) = &sh.overall {
+        pb.inc(1);
     }
     tracing::info!(job = %id, applied, status = ?status, "job attempt ended");
     Ok(())

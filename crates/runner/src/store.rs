@@ -284,10 +284,10 @@ async fn writer_loop(mut conn: SqliteConnection, mut rx: mpsc::Receiver<(Op, Opt
                 for ((op, tx), r) in batch.into_iter().zip(replies) {
                     if let Some(tx) = tx {
                         let _ = tx.send(r);
-                    } else if let (Err(e), Some(j)) = (r, op.job()) {
-                        if let Ok(mut f) = failures.lock() {
-                            f.entry(j.to_string()).or_insert(e);
-                        }
+                    } else if let (Err(e), Some(j)) = (r, op.job())
+                        && let Ok(mut f) = failures.lock()
+                    {
+                        f.entry(j.to_string()).or_insert(e);
                     }
                 }
             }
@@ -297,10 +297,10 @@ async fn writer_loop(mut conn: SqliteConnection, mut rx: mpsc::Receiver<(Op, Opt
                 for (op, tx) in batch {
                     if let Some(tx) = tx {
                         let _ = tx.send(Err(msg.clone()));
-                    } else if let Some(j) = op.job() {
-                        if let Ok(mut f) = failures.lock() {
-                            f.entry(j.to_string()).or_insert(msg.clone());
-                        }
+                    } else if let Some(j) = op.job()
+                        && let Ok(mut f) = failures.lock()
+                    {
+                        f.entry(j.to_string()).or_insert(msg.clone());
                     }
                 }
             }
