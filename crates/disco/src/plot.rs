@@ -8,6 +8,7 @@
 use anyhow::{Context, Result, bail};
 use disco_runner::table::Table;
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use serde_json::Value;
 
@@ -153,6 +154,50 @@ fn canvas(svg: &mut String) -> Result<DrawingArea<SVGBackend<'_>, Shift>> {
     Ok(root)
 }
 
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A captioned chart over `xr` × `yr` with its axes and their descriptions drawn (the layout
+/// both plots share; `y_area` is the width left for the y tick labels).
+fn axes<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: &str,
+    xr: std::ops::Range<f64>,
+    yr: std::ops::Range<f64>,
+    y_area: u32,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, (FONT, 20))
+        .margin(16)
+        .x_label_area_size(50)
+        .y_label_area_size(y_area)
+        .build_cartesian_2d(xr, yr)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 15))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()?;
+    Ok(chart)
+}
+
+/// The legend box, at `corner`.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, corner: SeriesLabelPosition) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(corner)
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .draw()?;
+    Ok(())
+}
+
 /// One load path (and stiffness, when the table has several) of the friction-angle figure.
 struct Group {
     label: String,
@@ -249,22 +294,7 @@ pub fn friction_angles_svg(t: &Table, caption: &str) -> Result<String> {
     let mut svg = String::new();
     {
         let root = canvas(&mut svg)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(caption, (FONT, 20))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xr, yr)?;
-        chart
-            .configure_mesh()
-            .x_desc(PHI_MU_LABEL)
-            .y_desc(PHI_LABEL)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .light_line_style(WHITE.mix(0.0))
-            .draw()?;
+        let mut chart = axes(&root, caption, xr, yr, 60, PHI_MU_LABEL, PHI_LABEL)?;
         for (g, &color) in groups.iter().zip(COLORS.iter().cycle()) {
             if !g.max.is_empty() {
                 if g.max.len() > 1 {
@@ -294,13 +324,7 @@ pub fn friction_angles_svg(t: &Table, caption: &str) -> Result<String> {
                     });
             }
         }
-        chart
-            .configure_series_labels()
-            .position(corner)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
+        legend(&mut chart, corner)?;
         root.present()?;
     }
     Ok(svg)
@@ -408,22 +432,7 @@ pub fn extracts_svg(t: &Table, x: &str, ys: &[String], caption: &str) -> Result<
     let mut svg = String::new();
     {
         let root = canvas(&mut svg)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(caption, (FONT, 20))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(70)
-            .build_cartesian_2d(xr, yr)?;
-        chart
-            .configure_mesh()
-            .x_desc(x)
-            .y_desc(y_desc)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .light_line_style(WHITE.mix(0.0))
-            .draw()?;
+        let mut chart = axes(&root, caption, xr, yr, 70, x, &y_desc)?;
         for (d, &color) in drawn.iter().zip(COLORS.iter().cycle()) {
             for run in d.runs.iter().filter(|r| r.len() > 1) {
                 chart.draw_series(std::iter::once(PathElement::new(run.clone(), color.stroke_width(2))))?;
@@ -433,13 +442,7 @@ pub fn extracts_svg(t: &Table, x: &str, ys: &[String], caption: &str) -> Result<
                 .label(label(d.name))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(corner)
-            .label_font((FONT, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.4))
-            .draw()?;
+        legend(&mut chart, corner)?;
         root.present()?;
     }
     Ok(svg)
