@@ -10,7 +10,8 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use disco_runner::scheduler::{self, Mode, RunConfig};
-use disco_runner::store::{self, Op, Reply, Store};
+use disco_runner::queue::{self, JobStatus};
+use disco_runner::store::{self, Store};
 use disco_runner::table::{OutFormat, Table};
 use disco_runner::{Campaign, Executor, Fidelity, query};
 
@@ -103,9 +104,8 @@ pub fn run(
     rt.block_on(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;
-        if retry_failed
-            && let Reply::Count(n) = store.writer.call(Op::RetryFailed { campaign: Some(c.name.clone()) }).await?
-        {
+        if retry_failed {
+            let n = store.writer.retry_failed(Some(&c.name)).await?;
             eprintln!("re-queued {n} failed jobs");
         }
         eprintln!("campaign `{}`: {} jobs ({new} new) in {}", c.name, c.jobs.len(), db.display());
@@ -116,17 +116,16 @@ pub fn run(
         let stop = cfg.stop.clone();
         let t0 = Instant::now();
         let report = scheduler::run(&store, executor, cfg).await?;
-        let st = query::status(&store.read, Some(&c.name)).await?;
+        let by = queue::count_by_status(&store.read, Some(&c.name)).await?;
         store.close().await?;
-        let si = st.columns.iter().position(|c| c == "status").unwrap_or(1);
-        let n = |s: &str| st.rows.iter().filter(|r| r[si] == s).count();
+        let n = |s: JobStatus| by.get(&s).copied().unwrap_or(0);
         eprintln!(
             "{} done, {} failed, {} interrupted, {} cancelled of {} jobs; this run: {} finished in {:.1} s",
-            n("done"),
-            n("failed"),
-            n("interrupted"),
-            n("cancelled"),
-            st.rows.len(),
+            n(JobStatus::Done),
+            n(JobStatus::Failed),
+            n(JobStatus::Interrupted),
+            n(JobStatus::Cancelled),
+            by.values().sum::<u64>(),
             report.done,
             t0.elapsed().as_secs_f64()
         );
@@ -134,10 +133,10 @@ pub fn run(
             eprintln!("stopped on signal: run the same command again to continue");
             return Ok(());
         }
-        if n("failed") > 0 {
+        if n(JobStatus::Failed) > 0 {
             bail!(
                 "{} jobs failed (see `disco status --db {}`; `--retry-failed` re-runs them)",
-                n("failed"),
+                n(JobStatus::Failed),
                 db.display()
             );
         }
@@ -194,14 +193,14 @@ pub fn cancel(db: &Path, job: &str) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let store = Store::open(db).await?;
         let id = query::resolve_job(&store.read, job).await?;
-        let r = store.writer.call(Op::Cancel { job: id.clone() }).await?;
+        let prev = store.writer.cancel(&id).await?;
         store.close().await?;
-        match r {
-            Reply::Text(Some(prev)) => {
+        match prev {
+            Some(prev) => {
                 eprintln!("job {id}: {prev} → cancelled");
                 Ok(())
             }
-            _ => bail!("job {id} has already finished (done or cancelled)"),
+            None => bail!("job {id} has already finished (done or cancelled)"),
         }
     })
 }

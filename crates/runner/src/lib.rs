@@ -7,9 +7,11 @@
 //! - [`identity`]: stable job ids (canonical JSON + FNV-1a);
 //! - [`results`]: rows the executor produces ([`results::Extract`], histograms, summary);
 //! - [`executor`]: the [`executor::Executor`] / [`executor::JobSink`] contract;
-//! - [`store`]: the database (one writer task, read-only pool), [`queue`]: queue transitions;
+//! - [`store`]: the database (one writer task with a typed method per request, read-only
+//!   pool); [`queue`]: job states ([`queue::JobStatus`]) and every SQL statement on `jobs`;
 //! - [`checkpoint`]: atomic checksummed checkpoint files; [`fsguard`]: no network filesystems;
-//! - [`scheduler`]: worker pool, leases, signals, progress; [`query`]: status/results/export;
+//! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
+//!   each); [`query`]: status/results/export;
 //! - [`table`]: json/csv/aligned output.
 
 pub mod campaign;

@@ -7,6 +7,7 @@ use serde_json::Value;
 use sqlx::sqlite::SqliteRow;
 use sqlx::{Row, SqlitePool};
 
+use crate::queue::JobStatus;
 use crate::results::EXTRACT_REAL_COLUMNS;
 use crate::store::StoreError;
 use crate::table::{num, Table};
@@ -54,7 +55,7 @@ pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
                     opt_int(r, "cycle"),
                     opt_int(r, "cycles_total"),
                     opt_int(r, "attempts"),
-                    if status == "failed" { opt_text(r, "error") } else { Value::Null },
+                    if JobStatus::parse(&status) == Some(JobStatus::Failed) { opt_text(r, "error") } else { Value::Null },
                     opt_text(r, "test"),
                     opt_text(r, "load_path"),
                 ]

@@ -1,4 +1,6 @@
-//! Durable job-queue transitions, as SQL run inside the writer's IMMEDIATE transactions.
+//! The job queue: the job states, and every SQL statement on the `jobs` table — the
+//! transitions, run inside the writer's IMMEDIATE transactions, and the few reads the pool
+//! makes of the queue.
 //!
 //! ```text
 //! queued ──claim──▶ running ──▶ done | failed | cancelled
@@ -8,13 +10,87 @@
 //! A claim selects and updates in one `BEGIN IMMEDIATE` transaction, so two processes can
 //! never both take a job. Every later transition is guarded by `lease_owner = me AND status =
 //! 'running'`: a process that lost its lease (or whose job was cancelled) changes nothing.
+//! States are stored as the lower-case names of [`JobStatus`] (the `CHECK` of
+//! `migrations/0001_init.sql`); the SQL below spells them out as literals.
 
-use sqlx::{Row, SqliteConnection};
+use sqlx::{Row, SqliteConnection, SqlitePool};
 
 use crate::campaign::Campaign;
-use crate::store::{Claimed, Outcome};
+use crate::results::JobSummary;
+
+/// Where a job is in the queue (the `jobs.status` column).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum JobStatus {
+    Queued,
+    Running,
+    /// Stopped gracefully after a checkpoint; the next claim resumes it.
+    Interrupted,
+    Done,
+    Failed,
+    Cancelled,
+}
+
+impl JobStatus {
+    pub const ALL: [JobStatus; 6] = [
+        JobStatus::Queued,
+        JobStatus::Running,
+        JobStatus::Interrupted,
+        JobStatus::Done,
+        JobStatus::Failed,
+        JobStatus::Cancelled,
+    ];
+
+    /// The stored text.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Interrupted => "interrupted",
+            JobStatus::Done => "done",
+            JobStatus::Failed => "failed",
+            JobStatus::Cancelled => "cancelled",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<JobStatus> {
+        JobStatus::ALL.into_iter().find(|j| j.as_str() == s)
+    }
+
+    /// Still to be run by some worker (queued, running, or interrupted).
+    pub fn is_unfinished(self) -> bool {
+        matches!(self, JobStatus::Queued | JobStatus::Running | JobStatus::Interrupted)
+    }
+}
+
+impl std::fmt::Display for JobStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A job handed to a worker by [`claim`].
+#[derive(Debug, Clone)]
+pub struct Claimed {
+    pub id: String,
+    pub spec_json: String,
+    pub attempts: i64,
+}
+
+/// How an attempt ended, for [`finish`].
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    Done { summary: JobSummary, cycle: u64 },
+    Interrupted { cycle: u64 },
+    Failed { error: String, retry: bool },
+}
 
 type R<T> = Result<T, sqlx::Error>;
+
+/// The status of `job`, if it exists.
+async fn status_of(conn: &mut SqliteConnection, job: &str) -> R<Option<JobStatus>> {
+    let s: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await?;
+    s.map(|s| JobStatus::parse(&s).ok_or_else(|| sqlx::Error::Decode(format!("unknown job status `{s}`").into()))).transpose()
+}
 
 pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u64> {
     sqlx::query(
@@ -137,7 +213,7 @@ pub async fn heartbeat(
 
 /// End an attempt. Returns the job's new status, or `None` (and the caller rolls back) if
 /// the lease is not ours.
-pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<Option<String>> {
+pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<Option<JobStatus>> {
     const GUARD: &str = " WHERE id = ? AND lease_owner = ? AND status = 'running'";
     let r = match outcome {
         Outcome::Done { summary: s, cycle } => {
@@ -204,19 +280,16 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
     if r.rows_affected() != 1 {
         return Ok(None);
     }
-    sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await
+    status_of(conn, job).await
 }
 
 /// Cancel a job that has not finished. Returns its previous status, `None` if there is no such
 /// job or it was already done/cancelled. A running job is stopped by its owner at the next
 /// heartbeat (which fails), checkpointing first.
-pub async fn cancel(conn: &mut SqliteConnection, job: &str, now: i64) -> R<Option<String>> {
-    let prev: Option<String> = sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?")
-        .bind(job)
-        .fetch_optional(&mut *conn)
-        .await?;
-    match prev.as_deref() {
-        Some("queued" | "running" | "interrupted" | "failed") => {
+pub async fn cancel(conn: &mut SqliteConnection, job: &str, now: i64) -> R<Option<JobStatus>> {
+    let prev = status_of(conn, job).await?;
+    match prev {
+        Some(JobStatus::Queued | JobStatus::Running | JobStatus::Interrupted | JobStatus::Failed) => {
             sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ?")
                 .bind(now)
                 .bind(now)
@@ -241,4 +314,60 @@ pub async fn retry_failed(conn: &mut SqliteConnection, campaign: Option<&str>, n
         q = q.bind(c);
     }
     Ok(q.execute(&mut *conn).await?.rows_affected())
+}
+
+/// Expire the leases held by `owners` (processes known to be dead), so their jobs can be
+/// claimed at once. Returns how many jobs were freed.
+pub async fn expire_leases(conn: &mut SqliteConnection, owners: &[String]) -> R<u64> {
+    let mut n = 0;
+    for o in owners {
+        n += sqlx::query("UPDATE jobs SET lease_expires = 0 WHERE status = 'running' AND lease_owner = ?")
+            .bind(o)
+            .execute(&mut *conn)
+            .await?
+            .rows_affected();
+    }
+    Ok(n)
+}
+
+/// Owners of the leases of running jobs (read side).
+pub async fn lease_owners(pool: &SqlitePool) -> R<Vec<String>> {
+    sqlx::query_scalar("SELECT DISTINCT lease_owner FROM jobs WHERE status = 'running' AND lease_owner IS NOT NULL")
+        .fetch_all(pool)
+        .await
+}
+
+/// Jobs of a campaign (or all jobs), by status (read side; statuses with no job are absent).
+pub async fn count_by_status(pool: &SqlitePool, campaign: Option<&str>) -> R<std::collections::BTreeMap<JobStatus, u64>> {
+    let sql = format!("SELECT status, COUNT(*) FROM jobs WHERE 1{} GROUP BY status", if campaign.is_some() { IN_CAMPAIGN } else { "" });
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let mut out = std::collections::BTreeMap::new();
+    for row in q.fetch_all(pool).await? {
+        let s: String = row.try_get(0)?;
+        let n: i64 = row.try_get(1)?;
+        let st = JobStatus::parse(&s).ok_or_else(|| sqlx::Error::Decode(format!("unknown job status `{s}`").into()))?;
+        out.insert(st, n as u64);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::JobStatus;
+
+    /// The stored names are the ones the schema's CHECK constraint allows.
+    #[test]
+    fn status_names_match_the_schema() {
+        let schema = include_str!("../../../migrations/0001_init.sql");
+        let names: Vec<&str> = JobStatus::ALL.iter().map(|s| s.as_str()).collect();
+        let check = format!("CHECK (status IN ({}))", names.iter().map(|n| format!("'{n}'")).collect::<Vec<_>>().join(","));
+        assert!(schema.contains(&check), "{check}");
+        for s in JobStatus::ALL {
+            assert_eq!(JobStatus::parse(s.as_str()), Some(s));
+        }
+        assert_eq!(JobStatus::parse("Done"), None);
+    }
 }

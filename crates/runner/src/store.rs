@@ -19,8 +19,8 @@ use tokio::sync::{mpsc, oneshot};
 
 use crate::campaign::Campaign;
 use crate::checkpoint::{CheckpointDir, CheckpointMeta};
-use crate::queue;
-use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::queue::{self, Claimed, JobStatus, Outcome};
+use crate::results::{Extract, Histogram, StageEvent};
 
 /// How long a connection waits for another process's lock before giving up.
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
@@ -53,53 +53,50 @@ pub fn now_ms() -> i64 {
         .unwrap_or(0)
 }
 
-/// A job handed to a worker by [`Op::Claim`].
-#[derive(Debug, Clone)]
-pub struct Claimed {
-    pub id: String,
-    pub spec_json: String,
-    pub attempts: i64,
-}
-
-/// How an attempt ended, for [`Op::Finish`].
-#[derive(Debug, Clone)]
-pub enum Outcome {
-    Done { summary: JobSummary, cycle: u64 },
-    Interrupted { cycle: u64 },
-    Failed { error: String, retry: bool },
-}
-
-/// Reply of a writer operation.
+/// The writer's answer to an [`Op`]: one variant per kind of request, so a caller never has
+/// to guess what a value means (the typed methods of [`Writer`] unwrap it).
 #[derive(Debug)]
-pub enum Reply {
-    Unit,
-    Count(u64),
-    Bool(bool),
+pub(crate) enum Reply {
+    /// A plain write (trim, extract, stage, checkpoint, sample) was committed.
+    Written,
+    /// [`Op::Submit`]: how many jobs were new.
+    Submitted(u64),
+    /// [`Op::Claim`]: the job claimed, if any was claimable.
     Claimed(Option<Claimed>),
-    Text(Option<String>),
+    /// [`Op::Heartbeat`]: the lease is still ours.
+    Heartbeat(bool),
+    /// [`Op::Finish`]: the job's new status, `None` if the lease was not ours (nothing changed).
+    Finished(Option<JobStatus>),
+    /// [`Op::Cancel`]: the status the job had, `None` if there was nothing to cancel.
+    Cancelled(Option<JobStatus>),
+    /// [`Op::ExpireLeases`]: how many jobs were freed.
+    Expired(u64),
+    /// [`Op::RetryFailed`]: how many failed jobs were re-queued.
+    Requeued(u64),
+    /// [`Op::Flush`]: the first failed fire-and-forget write of the job, if any.
+    Flushed(Option<String>),
 }
 
 /// Write operations; each is applied inside a `BEGIN IMMEDIATE` transaction (extract-like ops
-/// are batched several per transaction).
+/// are batched several per transaction). Sent through the typed methods of [`Writer`].
 #[derive(Debug)]
-pub enum Op {
+pub(crate) enum Op {
     Submit { campaign: Box<Campaign> },
     Claim { owner: String, lease_ms: i64, campaign: Option<String> },
     Heartbeat { job: String, owner: String, cycle: u64, cycles_total: Option<u64>, lease_ms: i64 },
     /// Delete extracts/histograms after `cycle` (all when `None`): run before an attempt starts.
     TrimAfter { job: String, cycle: Option<u64> },
-    Extract { job: String, e: Extract, h: Vec<Histogram> },
+    Extract { job: String, e: Box<Extract>, h: Vec<Histogram> },
     Stage { job: String, ev: StageEvent },
     Checkpoint { meta: CheckpointMeta },
     PutSample { key: String, spec: String, data: Vec<u8> },
-    /// Replies `Text(Some(new status))`, or `Text(None)` if the lease was not ours.
     Finish { job: String, owner: String, outcome: Outcome },
     Cancel { job: String },
     /// Expire the leases held by these owners (processes known to be dead).
     ExpireLeases { owners: Vec<String> },
     RetryFailed { campaign: Option<String> },
-    /// Barrier: replies once everything sent before it is committed; error if an earlier
-    /// unacknowledged write of `job` failed.
+    /// Barrier: replies once everything sent before it is committed, with the first failed
+    /// unacknowledged write of `job`.
     Flush { job: Option<String> },
 }
 
@@ -125,27 +122,128 @@ pub struct Writer {
     tx: mpsc::Sender<(Op, Option<ReplyTx>)>,
 }
 
+/// Unwraps the one kind of [`Reply`] a request has; any other is a bug in this file.
+fn expect<T>(r: Reply, pick: impl FnOnce(Reply) -> std::result::Result<T, Reply>) -> Result<T> {
+    pick(r).map_err(|r| StoreError::Other(format!("database writer answered with an unexpected {r:?}")))
+}
+
+/// Typed requests: each sends one [`Op`] and unwraps its one kind of [`Reply`].
 impl Writer {
-    pub async fn call(&self, op: Op) -> Result<Reply> {
+    /// Insert a campaign's jobs (existing ids are left as they are); how many were new.
+    pub async fn submit(&self, campaign: &Campaign) -> Result<u64> {
+        let r = self.call(Op::Submit { campaign: Box::new(campaign.clone()) }).await?;
+        expect(r, |r| if let Reply::Submitted(n) = r { Ok(n) } else { Err(r) })
+    }
+
+    /// Claim the next runnable job (of `campaign`, if given) for `owner`.
+    pub async fn claim(&self, owner: &str, lease_ms: i64, campaign: Option<&str>) -> Result<Option<Claimed>> {
+        let op = Op::Claim { owner: owner.to_string(), lease_ms, campaign: campaign.map(str::to_string) };
+        expect(self.call(op).await?, |r| if let Reply::Claimed(c) = r { Ok(c) } else { Err(r) })
+    }
+
+    /// Renew `owner`'s lease on `job` and record its progress; false if the lease is no longer
+    /// ours (expired and retaken, or the job was cancelled).
+    pub async fn heartbeat(&self, job: &str, owner: &str, cycle: u64, cycles_total: Option<u64>, lease_ms: i64) -> Result<bool> {
+        let op = Op::Heartbeat { job: job.to_string(), owner: owner.to_string(), cycle, cycles_total, lease_ms };
+        expect(self.call(op).await?, |r| if let Reply::Heartbeat(ok) = r { Ok(ok) } else { Err(r) })
+    }
+
+    /// Delete a job's results after `cycle` (all when `None`) before an attempt starts.
+    pub async fn trim_after(&self, job: &str, cycle: Option<u64>) -> Result<()> {
+        let r = self.call(Op::TrimAfter { job: job.to_string(), cycle }).await?;
+        expect(r, written)
+    }
+
+    /// End `owner`'s attempt at `job`: the new status, `None` if the lease was not ours (then
+    /// nothing is written).
+    pub async fn finish(&self, job: &str, owner: &str, outcome: Outcome) -> Result<Option<JobStatus>> {
+        let op = Op::Finish { job: job.to_string(), owner: owner.to_string(), outcome };
+        expect(self.call(op).await?, |r| if let Reply::Finished(s) = r { Ok(s) } else { Err(r) })
+    }
+
+    /// Cancel a job that has not finished: the status it had, `None` if there is no such job
+    /// or it was already done or cancelled. A running job is stopped by its owner at the next
+    /// heartbeat (which fails), checkpointing first.
+    pub async fn cancel(&self, job: &str) -> Result<Option<JobStatus>> {
+        let r = self.call(Op::Cancel { job: job.to_string() }).await?;
+        expect(r, |r| if let Reply::Cancelled(s) = r { Ok(s) } else { Err(r) })
+    }
+
+    /// Expire the leases held by these owners (processes known to be dead); how many jobs
+    /// were freed.
+    pub async fn expire_leases(&self, owners: Vec<String>) -> Result<u64> {
+        let r = self.call(Op::ExpireLeases { owners }).await?;
+        expect(r, |r| if let Reply::Expired(n) = r { Ok(n) } else { Err(r) })
+    }
+
+    /// `--retry-failed`: failed jobs (of `campaign`) back to queued with a fresh attempt
+    /// budget; how many.
+    pub async fn retry_failed(&self, campaign: Option<&str>) -> Result<u64> {
+        let r = self.call(Op::RetryFailed { campaign: campaign.map(str::to_string) }).await?;
+        expect(r, |r| if let Reply::Requeued(n) = r { Ok(n) } else { Err(r) })
+    }
+
+    /// Wait until every write sent before is committed; the first fire-and-forget write of
+    /// `job` that failed, if any.
+    pub async fn flush(&self, job: Option<&str>) -> Result<Option<String>> {
+        let r = self.call(Op::Flush { job: job.map(str::to_string) }).await?;
+        expect(r, flushed)
+    }
+
+    /// [`Writer::flush`] from a blocking thread (never from inside the runtime).
+    pub fn flush_blocking(&self, job: Option<&str>) -> Result<Option<String>> {
+        let r = self.call_blocking(Op::Flush { job: job.map(str::to_string) })?;
+        expect(r, flushed)
+    }
+
+    /// Store a prepared sample under `key` (one already stored under it is kept), from a
+    /// blocking thread.
+    pub fn put_sample_blocking(&self, key: &str, spec: &str, data: Vec<u8>) -> Result<()> {
+        let r = self.call_blocking(Op::PutSample { key: key.to_string(), spec: spec.to_string(), data })?;
+        expect(r, written)
+    }
+}
+
+fn written(r: Reply) -> std::result::Result<(), Reply> {
+    if let Reply::Written = r { Ok(()) } else { Err(r) }
+}
+
+fn flushed(r: Reply) -> std::result::Result<Option<String>, Reply> {
+    if let Reply::Flushed(e) = r { Ok(e) } else { Err(r) }
+}
+
+impl Writer {
+    async fn call(&self, op: Op) -> Result<Reply> {
         let (tx, rx) = oneshot::channel();
         self.tx.send((op, Some(tx))).await.map_err(|_| StoreError::WriterGone)?;
         rx.await.map_err(|_| StoreError::WriterGone)?.map_err(StoreError::Other)
     }
 
-    /// Fire and forget (failures surface at the next `Flush` for that job).
-    pub async fn send(&self, op: Op) -> Result<()> {
-        self.tx.send((op, None)).await.map_err(|_| StoreError::WriterGone)
-    }
-
-    /// From a blocking thread (never from inside the async runtime).
-    pub fn call_blocking(&self, op: Op) -> Result<Reply> {
+    fn call_blocking(&self, op: Op) -> Result<Reply> {
         let (tx, rx) = oneshot::channel();
         self.tx.blocking_send((op, Some(tx))).map_err(|_| StoreError::WriterGone)?;
         rx.blocking_recv().map_err(|_| StoreError::WriterGone)?.map_err(StoreError::Other)
     }
 
-    pub fn send_blocking(&self, op: Op) -> Result<()> {
+    /// Fire and forget, from a blocking thread: failures surface at the next
+    /// [`Writer::flush`] for that job.
+    fn send_blocking(&self, op: Op) -> Result<()> {
         self.tx.blocking_send((op, None)).map_err(|_| StoreError::WriterGone)
+    }
+
+    /// Queue an extract and its histograms (fire and forget, see [`Writer::flush`]).
+    pub fn extract_blocking(&self, job: &str, e: Extract, h: Vec<Histogram>) -> Result<()> {
+        self.send_blocking(Op::Extract { job: job.to_string(), e: Box::new(e), h })
+    }
+
+    /// Queue a stage event (fire and forget).
+    pub fn stage_blocking(&self, job: &str, ev: StageEvent) -> Result<()> {
+        self.send_blocking(Op::Stage { job: job.to_string(), ev })
+    }
+
+    /// Queue a checkpoint's record (fire and forget).
+    pub fn checkpoint_blocking(&self, meta: CheckpointMeta) -> Result<()> {
+        self.send_blocking(Op::Checkpoint { meta })
     }
 }
 
@@ -231,15 +329,12 @@ impl Store {
     /// Insert a campaign's jobs (existing ids are left as they are). Returns how many jobs
     /// were new.
     pub async fn submit(&self, c: &Campaign) -> Result<u64> {
-        match self.writer.call(Op::Submit { campaign: Box::new(c.clone()) }).await? {
-            Reply::Count(n) => Ok(n),
-            _ => Ok(0),
-        }
+        self.writer.submit(c).await
     }
 
     /// Wait for every queued write, stop the writer, close the pools.
     pub async fn close(mut self) -> Result<()> {
-        let _ = self.writer.call(Op::Flush { job: None }).await;
+        let _ = self.writer.flush(None).await;
         let Store { writer, read, writer_task, .. } = &mut self;
         let (tx, _) = mpsc::channel(1);
         *writer = Writer { tx };
@@ -355,11 +450,11 @@ async fn apply(
     use ApplyResult::Commit;
     let now = now_ms();
     Ok(match op {
-        Op::Submit { campaign } => Commit(Reply::Count(queue::submit(conn, campaign, now).await?)),
+        Op::Submit { campaign } => Commit(Reply::Submitted(queue::submit(conn, campaign, now).await?)),
         Op::Claim { owner, lease_ms, campaign } => {
             Commit(Reply::Claimed(queue::claim(conn, owner, *lease_ms, campaign.as_deref(), now).await?))
         }
-        Op::Heartbeat { job, owner, cycle, cycles_total, lease_ms } => Commit(Reply::Bool(
+        Op::Heartbeat { job, owner, cycle, cycles_total, lease_ms } => Commit(Reply::Heartbeat(
             queue::heartbeat(conn, job, owner, *cycle, *cycles_total, *lease_ms, now).await?,
         )),
         Op::TrimAfter { job, cycle } => {
@@ -375,11 +470,11 @@ async fn apply(
             if let Ok(mut f) = failures.lock() {
                 f.remove(job);
             }
-            Commit(Reply::Unit)
+            Commit(Reply::Written)
         }
         Op::Extract { job, e, h } => {
             insert_extract(conn, job, e, h).await?;
-            Commit(Reply::Unit)
+            Commit(Reply::Written)
         }
         Op::Stage { job, ev } => {
             sqlx::query(
@@ -396,7 +491,7 @@ async fn apply(
             .bind(&ev.end_reason)
             .execute(&mut *conn)
             .await?;
-            Commit(Reply::Unit)
+            Commit(Reply::Written)
         }
         Op::Checkpoint { meta } => {
             sqlx::query("INSERT OR REPLACE INTO checkpoints (job, cycle, path, crc, bytes, created_at) VALUES (?,?,?,?,?,?)")
@@ -418,7 +513,7 @@ async fn apply(
             .bind(crate::checkpoint::KEEP as i64)
             .execute(&mut *conn)
             .await?;
-            Commit(Reply::Unit)
+            Commit(Reply::Written)
         }
         Op::PutSample { key, spec, data } => {
             sqlx::query("INSERT OR IGNORE INTO samples (key, spec, data, created_at) VALUES (?,?,?,?)")
@@ -428,33 +523,20 @@ async fn apply(
                 .bind(now)
                 .execute(&mut *conn)
                 .await?;
-            Commit(Reply::Unit)
+            Commit(Reply::Written)
         }
         Op::Finish { job, owner, outcome } => {
             match queue::finish(conn, job, owner, outcome, now).await? {
-                Some(st) => Commit(Reply::Text(Some(st))),
-                None => ApplyResult::Rollback(Reply::Text(None)),
+                Some(st) => Commit(Reply::Finished(Some(st))),
+                None => ApplyResult::Rollback(Reply::Finished(None)),
             }
         }
-        Op::Cancel { job } => Commit(Reply::Text(queue::cancel(conn, job, now).await?)),
-        Op::ExpireLeases { owners } => {
-            let mut n = 0;
-            for o in owners {
-                n += sqlx::query("UPDATE jobs SET lease_expires = 0 WHERE status = 'running' AND lease_owner = ?")
-                    .bind(o)
-                    .execute(&mut *conn)
-                    .await?
-                    .rows_affected();
-            }
-            Commit(Reply::Count(n))
-        }
-        Op::RetryFailed { campaign } => Commit(Reply::Count(queue::retry_failed(conn, campaign.as_deref(), now).await?)),
+        Op::Cancel { job } => Commit(Reply::Cancelled(queue::cancel(conn, job, now).await?)),
+        Op::ExpireLeases { owners } => Commit(Reply::Expired(queue::expire_leases(conn, owners).await?)),
+        Op::RetryFailed { campaign } => Commit(Reply::Requeued(queue::retry_failed(conn, campaign.as_deref(), now).await?)),
         Op::Flush { job } => {
             let err = job.as_ref().and_then(|j| failures.lock().ok().and_then(|f| f.get(j).cloned()));
-            match err {
-                Some(e) => Commit(Reply::Text(Some(e))),
-                None => Commit(Reply::Text(None)),
-            }
+            Commit(Reply::Flushed(err))
         }
     })
 }

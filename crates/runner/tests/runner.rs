@@ -5,10 +5,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use disco_runner::query;
+use disco_runner::{query, queue};
 use disco_runner::results::StageEvent;
 use disco_runner::scheduler::{self, Mode, RunConfig};
-use disco_runner::store::{self, Op, Reply, Store};
+use disco_runner::store::{self, Store};
 use disco_runner::table::Table;
 use disco_runner::{Campaign, Executor, Extract, Histogram, JobError, JobSink, JobSpec, JobSummary};
 use serde::{Deserialize, Serialize};
@@ -265,37 +265,23 @@ async fn expired_lease_is_retaken_live_lease_is_not() {
     s.submit(&c).await.unwrap();
     // A "dead" process claimed job 1 with a lease that has already expired; a live one holds
     // job 2 for a minute.
-    let claim = |owner: &str, lease_ms: i64| Op::Claim { owner: owner.into(), lease_ms, campaign: None };
-    let Reply::Claimed(Some(dead)) = s.writer.call(claim("dead", 300)).await.unwrap() else { panic!() };
-    let Reply::Claimed(Some(live)) = s.writer.call(claim("live", 60_000)).await.unwrap() else { panic!() };
+    let claim = |owner: &'static str, lease_ms: i64| s.writer.claim(owner, lease_ms, None);
+    let Some(dead) = claim("dead", 300).await.unwrap() else { panic!() };
+    let Some(live) = claim("live", 60_000).await.unwrap() else { panic!() };
     assert_ne!(dead.id, live.id);
-    let Reply::Claimed(none) = s.writer.call(claim("early", 60_000)).await.unwrap() else { panic!() };
+    let none = claim("early", 60_000).await.unwrap();
     assert!(none.is_none(), "nothing claimable while both leases are live");
     tokio::time::sleep(Duration::from_millis(400)).await;
     // Only the expired one is claimable.
-    let Reply::Claimed(Some(again)) = s.writer.call(claim("me", 60_000)).await.unwrap() else { panic!("expired lease not retaken") };
+    let Some(again) = claim("me", 60_000).await.unwrap() else { panic!("expired lease not retaken") };
     assert_eq!(again.id, dead.id);
     assert_eq!(again.attempts, 2);
-    let Reply::Claimed(none) = s.writer.call(claim("me2", 60_000)).await.unwrap() else { panic!() };
+    let none = claim("me2", 60_000).await.unwrap();
     assert!(none.is_none(), "a live lease is never taken over");
     // The dead owner can no longer commit anything.
-    let Reply::Bool(hb) = s
-        .writer
-        .call(Op::Heartbeat { job: dead.id.clone(), owner: "dead".into(), cycle: 5, cycles_total: None, lease_ms: 1000 })
-        .await
-        .unwrap()
-    else {
-        panic!()
-    };
+    let hb = s.writer.heartbeat(&dead.id, "dead", 5, None, 1000).await.unwrap();
     assert!(!hb);
-    let Reply::Text(fin) = s
-        .writer
-        .call(Op::Finish { job: dead.id.clone(), owner: "dead".into(), outcome: store::Outcome::Done { summary: Default::default(), cycle: 1 } })
-        .await
-        .unwrap()
-    else {
-        panic!()
-    };
+    let fin = s.writer.finish(&dead.id, "dead", queue::Outcome::Done { summary: Default::default(), cycle: 1 }).await.unwrap();
     assert!(fin.is_none());
     assert_eq!(count(&s, "SELECT COUNT(*) FROM job_summaries").await, 0, "rolled back");
     s.close().await.unwrap();
@@ -377,8 +363,8 @@ async fn failures_retries_cancel() {
     s.submit(&c).await.unwrap();
     let j02 = c.jobs.iter().find(|j| j.material.mu == 0.2).unwrap().id.clone();
     let id = query::resolve_job(&s.read, &j02[..5]).await.unwrap();
-    let Reply::Text(prev) = s.writer.call(Op::Cancel { job: id }).await.unwrap() else { panic!() };
-    assert_eq!(prev.as_deref(), Some("queued"));
+    let prev = s.writer.cancel(&id).await.unwrap();
+    assert_eq!(prev, Some(queue::JobStatus::Queued));
     let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(2)).await.unwrap();
     assert_eq!((r.done, r.failed, r.retried), (1, 2, 2));
     let st = query::status(&s.read, None).await.unwrap();
@@ -395,7 +381,7 @@ async fn failures_retries_cancel() {
     assert_eq!((rows[3].0.as_str(), rows[3].1), ("failed", 1), "fatal failure not retried");
     assert!(rows[3].2.as_str().unwrap().contains("blow-up"));
     // --retry-failed re-queues only the failed ones.
-    let Reply::Count(n) = s.writer.call(Op::RetryFailed { campaign: Some("mech".into()) }).await.unwrap() else { panic!() };
+    let n = s.writer.retry_failed(Some("mech")).await.unwrap();
     assert_eq!(n, 2);
     let st = query::status(&s.read, None).await.unwrap();
     assert_eq!(col(&st, "status"), vec!["done", "cancelled", "queued", "queued"]);
