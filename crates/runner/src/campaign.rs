@@ -721,7 +721,7 @@ fn build_job(
         cycles_scale: num("cycles_scale").unwrap_or(1.0),
         params,
     };
-    spec.id = crate::identity::job_id(&spec);
+    spec.id = spec.identity();
     Ok(spec)
 }
 

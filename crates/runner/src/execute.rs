@@ -125,18 +125,11 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
     Ok(spec)
 }
 
-/// Version of the stored [`Sample`]: part of its key, so a database made by an older build
-/// never hands a sample of another layout (or prepared under other measures) to this one.
-/// 2: the servo measures (4.16) over V_in; frictionless compaction is homothetic; one
-/// sample serves every fidelity;
-/// `Packing` gained `volume_in`, the report `core_stress_ratio`.
-const SAMPLE_FORMAT: u32 = 2;
-
-/// Prepared sample of a job, shared through the store by jobs with the same key (sample,
-/// material and μ: the last compaction stage runs at the test's friction).
+/// Prepared sample of a job, shared through the store by jobs with the same
+/// [`JobSpec::sample_key`].
 fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
-    let key = format!("{}-mu{}-v{SAMPLE_FORMAT}", job.sample_key(), job.material.mu);
+    let key = job.sample_key();
     let bytes = sink.sample(&key, &mut || {
         let t = std::time::Instant::now();
         let s = sample::prepare(&spec).map_err(fatal)?;

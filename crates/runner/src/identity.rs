@@ -1,4 +1,5 @@
-//! Stable job identity: a hash of canonical JSON.
+//! Stable hashes of serialisable values: canonical JSON + FNV-1a (job ids and sample keys,
+//! see [`crate::spec::JobSpec`]).
 //!
 //! Canonical form: object keys sorted byte-wise (explicitly, so a workspace crate enabling
 //! serde_json's `preserve_order` cannot change ids), floats printed as Rust's shortest
@@ -69,20 +70,6 @@ pub fn hash_hex(v: &impl serde::Serialize, len: usize) -> String {
     canonical(&v, &mut s);
     let hex = format!("{:016x}", fnv1a64(s.as_bytes()));
     hex[..len.min(16)].to_string()
-}
-
-/// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation
-/// and provenance, not physics). `test` is included: Table 5.1 has tests (1003, 1011) with the
-/// same parameters that are distinct runs. The campaign name is not included: the same job in
-/// two campaigns is one job, run once.
-pub fn job_id(spec: &crate::spec::JobSpec) -> String {
-    let mut v = serde_json::to_value(spec).unwrap_or(Value::Null);
-    if let Value::Object(m) = &mut v {
-        m.remove("id");
-        m.remove("remarks");
-        m.remove("params");
-    }
-    hash_hex(&v, 12)
 }
 
 #[cfg(test)]

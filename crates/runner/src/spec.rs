@@ -159,7 +159,7 @@ pub struct StageSpec {
 /// One job, fully resolved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JobSpec {
-    /// Stable identity: see [`crate::identity`].
+    /// Stable identity: see [`JobSpec::identity`].
     pub id: String,
     /// Test label (Table 5.1's test number), part of identity.
     pub test: Option<String>,
@@ -181,12 +181,35 @@ pub struct JobSpec {
     pub params: BTreeMap<String, serde_json::Value>,
 }
 
+/// Version of the prepared sample the executor stores: part of the sample key, so a database
+/// made by an older build never hands a sample of another layout (or prepared under other
+/// measures) to this one. 2: the servo measures (4.16) over V_in; frictionless compaction is
+/// homothetic; one sample serves every fidelity; `Packing` gained `volume_in`, the report
+/// `core_stress_ratio`.
+pub const SAMPLE_FORMAT: u32 = 2;
+
 impl JobSpec {
-    /// Key of the prepared sample this job starts from: the sample spec plus the contact
-    /// stiffness it was compacted with. Friction is deliberately left out (compaction runs at
-    /// μ = 0; the executor does the final equilibrium at the job's μ after loading it), and so
-    /// is the fidelity: every fidelity starts from the same sample (prepared at the standard
-    /// step), so comparing fidelities measures the loading, not sample-to-sample scatter.
+    /// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation
+    /// and provenance, not physics). `test` is included: Table 5.1 has tests (1003, 1011) with
+    /// the same parameters that are distinct runs. The campaign name is not included: the same
+    /// job in two campaigns is one job, run once.
+    pub fn identity(&self) -> String {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if let serde_json::Value::Object(m) = &mut v {
+            m.remove("id");
+            m.remove("remarks");
+            m.remove("params");
+        }
+        crate::identity::hash_hex(&v, 12)
+    }
+
+    /// Key of the prepared sample this job starts from (`samples.key`): a hash of the sample
+    /// spec and of the contact stiffness and density it is compacted with, then the friction
+    /// coefficient μ and [`SAMPLE_FORMAT`]: `<hash>-mu<μ>-v<format>`. μ is part of the key
+    /// because the last compaction stage (equilibrium with friction) runs at the job's μ, so
+    /// samples for different μ differ. The fidelity is not: every fidelity starts from the same
+    /// sample (prepared at the standard step), so comparing fidelities measures the loading,
+    /// not sample-to-sample scatter.
     pub fn sample_key(&self) -> String {
         let v = serde_json::json!({
             "sample": self.sample,
@@ -194,6 +217,6 @@ impl JobSpec {
             "ks_over_kn": self.material.ks_over_kn,
             "density": self.material.density,
         });
-        crate::identity::hash_hex(&v, 16)
+        format!("{}-mu{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&v, 16), self.material.mu)
     }
 }

@@ -282,3 +282,17 @@ fn table_5_1_example_expands_to_16_tests() {
     assert_eq!(d.sample_key(), j("1003").sample_key());
     assert_ne!(d.id, j("1003").id);
 }
+
+/// The last compaction stage runs at the job's μ, so jobs that differ only in μ start from
+/// different samples (and the key says which).
+#[test]
+fn the_sample_key_includes_friction_and_the_sample_format() {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/table-5-1.toml");
+    let c = Campaign::load(&p, None).unwrap();
+    let j = |t: &str| c.jobs.iter().find(|j| j.test.as_deref() == Some(t)).unwrap();
+    let (a, b) = (j("1003"), j("1006"));
+    assert_eq!(a.sample, b.sample);
+    assert_ne!(a.material.mu, b.material.mu);
+    assert_ne!(a.sample_key(), b.sample_key());
+    assert!(a.sample_key().ends_with(&format!("-mu{}-v{}", a.material.mu, disco_runner::spec::SAMPLE_FORMAT)));
+}

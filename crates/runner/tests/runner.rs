@@ -51,7 +51,9 @@ impl Executor for PrngExec {
             }
         };
         let save = |st: &St| postcard::to_allocvec(st).unwrap();
-        let key = job.sample_key();
+        // The sample this mock "prepares" depends on the sample spec alone (the physics
+        // executor's key, `JobSpec::sample_key`, also holds μ).
+        let key = disco_runner::identity::hash_hex(&job.sample, 16);
         let _sample = sink.sample(&key, &mut || Ok(vec![1, 2, 3]))?;
         while st.cycle < total {
             if sink.should_stop() {
