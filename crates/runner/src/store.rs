@@ -1,7 +1,7 @@
 //! The SQLite results database: one writer task, a read-only reader pool.
 //!
 //! Why one writer: SQLite allows one writer at a time; funnelling every write of this process
-//! through one task (an mpsc of [`Op`]s) means our own writers never contend, extract inserts
+//! through one task (an mpsc of `Op`s) means our own writers never contend, extract inserts
 //! are batched into few transactions, and ordering is total (extracts sent before a checkpoint
 //! are committed before it is recorded). Every write transaction is `BEGIN IMMEDIATE`, so other
 //! processes (a second `disco submit`, a daemon) wait on `busy_timeout` instead of failing with
@@ -127,7 +127,7 @@ fn expect<T>(r: Reply, pick: impl FnOnce(Reply) -> std::result::Result<T, Reply>
     pick(r).map_err(|r| StoreError::Other(format!("database writer answered with an unexpected {r:?}")))
 }
 
-/// Typed requests: each sends one [`Op`] and unwraps its one kind of [`Reply`].
+/// Typed requests: each sends one `Op` and unwraps its one kind of `Reply`.
 impl Writer {
     /// Insert a campaign's jobs (existing ids are left as they are); how many were new.
     pub async fn submit(&self, campaign: &Campaign) -> Result<u64> {

@@ -1,12 +1,12 @@
 //! The worker pool: claims jobs, runs the executor on blocking threads, keeps leases alive,
 //! stops gracefully, shows progress.
 //!
-//! Per job ([`attempt`]): claim (lease) → load newest valid checkpoint → trim extracts after
-//! it → run the executor on a blocking thread with a [`sink`] → commit the outcome guarded by
-//! the lease. A ticker task per job ([`lease`]) renews the lease every `heartbeat` and
+//! Per job (`attempt`): claim (lease) → load newest valid checkpoint → trim extracts after
+//! it → run the executor on a blocking thread with a `sink` → commit the outcome guarded by
+//! the lease. A ticker task per job (`lease`) renews the lease every `heartbeat` and
 //! publishes progress; when renewal fails (the job was cancelled, or our lease expired and
-//! someone else took the job) the executor is told to stop. [`signals`] turns SIGINT/SIGTERM
-//! into that stop for every job; [`progress`] draws the bars, [`joblog`] keeps a log per job.
+//! someone else took the job) the executor is told to stop. `signals` turns SIGINT/SIGTERM
+//! into that stop for every job; `progress` draws the bars, `joblog` keeps a log per job.
 
 mod attempt;
 mod config;

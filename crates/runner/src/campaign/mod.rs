@@ -1,0 +1,140 @@
+//! Campaign files: TOML → validated, expanded, fully resolved [`JobSpec`]s.
+//!
+//! Parsing is two-layered. Stages are typed serde structs with `deny_unknown_fields`, so toml
+//! reports unknown keys and wrong types with their spans. Job parameters (the defaults tables
+//! `[campaign]`, `[sample]`, `[material]`, `[extract]`, the `[[matrix]]` lists and the `[[job]]`
+//! rows) share one flat namespace (`params::PARAMS`) and are kept as `Spanned<toml::Value>` so every
+//! semantic error (μ < 0, unknown load path, unequal zip lengths…) points at the value that
+//! caused it. Every error renders as `file:line:col: message`. Nothing here touches a database,
+//! so an invalid file can never write anything. The syntax is documented in the crate README.
+//!
+//! Layout: `raw` (the serde layer), `params` (the parameter namespace, its checks and
+//! defaults), `matrix` (expansion into one row per job), `stages` (load paths), `job`
+//! (a row resolved into a [`JobSpec`]), `error` (located errors).
+
+mod error;
+mod job;
+mod matrix;
+mod params;
+mod raw;
+mod stages;
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+pub use error::CampaignError;
+use error::Ctx;
+use params::{EXTRACT_KEYS, MATERIAL_KEYS, Params, SAMPLE_KEYS, defaults, defaults_table, parse_radii, put};
+use raw::RawFile;
+
+use crate::spec::{Fidelity, JobSpec};
+use crate::table::Table;
+
+/// A parsed, expanded campaign.
+#[derive(Debug, Clone)]
+pub struct Campaign {
+    pub name: String,
+    pub description: Option<String>,
+    /// Path of the campaign file as given.
+    pub path: PathBuf,
+    /// The file's text, stored with the campaign for provenance.
+    pub source: String,
+    /// Expanded jobs, in file order (matrices first-to-last, then `[[job]]` rows), duplicates
+    /// (same id) removed keeping the first.
+    pub jobs: Vec<JobSpec>,
+}
+
+impl Campaign {
+    /// Read, validate and expand a campaign file. `fidelity` overrides every job's fidelity
+    /// (and so changes their ids: fidelity changes results).
+    pub fn load(path: &Path, fidelity: Option<Fidelity>) -> Result<Campaign, CampaignError> {
+        let src =
+            std::fs::read_to_string(path).map_err(|e| CampaignError::Io(path.to_path_buf(), e))?;
+        Campaign::parse(&src, path, fidelity)
+    }
+
+    /// As [`Campaign::load`], from text; `path` names the file in errors and anchors relative
+    /// sample paths.
+    pub fn parse(src: &str, path: &Path, fidelity: Option<Fidelity>) -> Result<Campaign, CampaignError> {
+        let ctx = Ctx { file: path.display().to_string(), src };
+        let raw: RawFile = toml::from_str(src).map_err(|e| ctx.err(e.span(), e.message().trim()))?;
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+
+        // Defaults.
+        let mut base = Params::new();
+        let c = &raw.campaign;
+        if let Some(v) = &c.seed {
+            put(&ctx, &mut base, "seed", v)?;
+        }
+        if let Some(v) = &c.fidelity {
+            put(&ctx, &mut base, "fidelity", v)?;
+        }
+        defaults_table(&ctx, &mut base, "sample", SAMPLE_KEYS, &raw.sample, &["radii"])?;
+        defaults_table(&ctx, &mut base, "material", MATERIAL_KEYS, &raw.material, &[])?;
+        defaults_table(&ctx, &mut base, "extract", EXTRACT_KEYS, &raw.extract, &[])?;
+        let radii = raw.sample.get("radii").map(|v| parse_radii(&ctx, v)).transpose()?;
+
+        // Check every load path once, independent of jobs (unknown `use`, missing end…).
+        // Stage values are resolved per job (servo targets depend on σn), but a path no job
+        // uses is still checked, with the default σn/K0.
+        let dflt_extract = params::default_extract();
+        for name in raw.load_paths.keys() {
+            for s in stages::flatten_stages(&ctx, &raw.load_paths, name, 0)? {
+                stages::resolve_stage(&ctx, s, &dflt_extract, defaults::SIGMA_N, defaults::K0)?;
+            }
+        }
+
+        // Expand: one Params override list per job, with the span of the row for errors.
+        let rows = matrix::job_rows(&ctx, &raw)?;
+
+        let mut jobs = Vec::new();
+        let mut ids = BTreeSet::new();
+        for (over, span) in rows {
+            let spec = job::build_job(&ctx, &raw, &base, &over, span, radii.as_ref(), &base_dir, fidelity)?;
+            if ids.insert(spec.id.clone()) {
+                jobs.push(spec);
+            }
+        }
+        Ok(Campaign {
+            name: raw.campaign.name.into_inner(),
+            description: raw.campaign.description,
+            path: path.to_path_buf(),
+            source: src.to_string(),
+            jobs,
+        })
+    }
+
+    /// `disco check` rows: `job`, `test`, `load_path`, `mu`, `kn_r`, then every other
+    /// parameter that any job of the campaign sets, alphabetically.
+    pub fn check_table(&self) -> Table {
+        let fixed = ["job", "test", "load_path", "mu", "kn_r"];
+        let mut extra = BTreeSet::new();
+        for j in &self.jobs {
+            for k in j.params.keys() {
+                if !fixed.contains(&k.as_str()) && k != "remarks" {
+                    extra.insert(k.clone());
+                }
+            }
+        }
+        let mut cols: Vec<String> = fixed.iter().map(|s| s.to_string()).collect();
+        cols.extend(extra.iter().cloned());
+        let rows = self
+            .jobs
+            .iter()
+            .map(|j| {
+                let mut r = vec![
+                    j.id.clone().into(),
+                    j.test.clone().map(Into::into).unwrap_or(serde_json::Value::Null),
+                    j.load_path.clone().into(),
+                    j.material.mu.into(),
+                    j.material.kn_r.into(),
+                ];
+                for k in &extra {
+                    r.push(j.params.get(k).cloned().unwrap_or(serde_json::Value::Null));
+                }
+                r
+            })
+            .collect();
+        Table { columns: cols, rows }
+    }
+}

@@ -1,0 +1,231 @@
+//! Job parameters: one flat namespace ([`PARAMS`]) for the defaults tables, the `[[matrix]]`
+//! lists and the `[[job]]` rows, each value checked for its kind and range where it is
+//! written; and the values a campaign leaves unset ([`defaults`]).
+
+use std::collections::BTreeMap;
+
+use toml::{Spanned, Value};
+
+use super::error::{CampaignError, Ctx, Span};
+use crate::spec::{ExtractSpec, Fidelity, RadiusClass};
+
+/// The values of the job parameters a campaign does not set (the thesis's).
+pub(super) mod defaults {
+    /// Confining stress σn, tension positive.
+    pub const SIGMA_N: f64 = -2.0e6;
+    /// σ22/σ11 of the prepared sample (isotropic).
+    pub const K0: f64 = 1.0;
+    /// kn·r.
+    pub const KN_R: f64 = 3.75e10;
+    pub const KS_OVER_KN: f64 = 1.0;
+    pub const COHESION: f64 = 0.0;
+    /// Orientation bins of the contact histograms.
+    pub const BINS: u32 = 36;
+    pub const SEED: u64 = 1;
+    pub const CYCLES_SCALE: f64 = 1.0;
+    pub const RELAX: bool = false;
+    pub const STOP_IF_DYNAMIC: bool = true;
+}
+
+/// `[extract]` with nothing set.
+pub(super) fn default_extract() -> ExtractSpec {
+    ExtractSpec { every: None, relax: defaults::RELAX, bins: defaults::BINS }
+}
+
+/// Value type of a job parameter; drives validation and conversion.
+#[derive(Clone, Copy, PartialEq)]
+pub(super) enum Kind {
+    /// Any string (numbers are accepted and turned into their text, e.g. `test = 1003`).
+    Text,
+    Bool,
+    /// Integer ≥ 0 (or > 0 with `positive`).
+    Int { positive: bool },
+    /// Number with a range rule.
+    Num(Rule),
+    Fidelity,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+pub(super) enum Rule {
+    Positive,
+    NonNegative,
+    Negative,
+}
+
+/// The job parameter namespace: name, kind. Matrix and `[[job]]` keys must be one of these.
+pub(super) const PARAMS: &[(&str, Kind)] = &[
+    ("test", Kind::Text),
+    ("remarks", Kind::Text),
+    ("load_path", Kind::Text),
+    ("seed", Kind::Int { positive: false }),
+    ("fidelity", Kind::Fidelity),
+    ("sample", Kind::Text),
+    ("discs", Kind::Int { positive: true }),
+    ("sigma_n", Kind::Num(Rule::Negative)),
+    ("k0", Kind::Num(Rule::Positive)),
+    ("sample_seed", Kind::Int { positive: false }),
+    ("mu", Kind::Num(Rule::NonNegative)),
+    ("kn_r", Kind::Num(Rule::Positive)),
+    ("ks_over_kn", Kind::Num(Rule::NonNegative)),
+    ("density", Kind::Num(Rule::Positive)),
+    ("cohesion", Kind::Num(Rule::NonNegative)),
+    ("beta", Kind::Num(Rule::NonNegative)),
+    ("extract_every", Kind::Int { positive: true }),
+    ("relax", Kind::Bool),
+    ("bins", Kind::Int { positive: true }),
+    ("cycles_scale", Kind::Num(Rule::Positive)),
+];
+
+/// Keys of the defaults tables and the parameter each sets.
+pub(super) const SAMPLE_KEYS: &[(&str, &str)] = &[
+    ("distribution", "sample"),
+    ("discs", "discs"),
+    ("sigma_n", "sigma_n"),
+    ("k0", "k0"),
+    ("seed", "sample_seed"),
+];
+pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
+    ("mu", "mu"),
+    ("kn_r", "kn_r"),
+    ("ks_over_kn", "ks_over_kn"),
+    ("density", "density"),
+    ("cohesion", "cohesion"),
+    ("beta", "beta"),
+];
+pub(super) const EXTRACT_KEYS: &[(&str, &str)] =
+    &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins")];
+
+pub(super) fn kind_of(name: &str) -> Option<Kind> {
+    PARAMS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
+}
+
+pub(super) fn param_names() -> String {
+    PARAMS.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+}
+
+/// The error for a key that is not a job parameter.
+pub(super) fn unknown_param(name: &str) -> String {
+    format!("unknown job parameter `{name}` (expected one of {})", param_names())
+}
+
+/// Parameter values with the span that set them.
+pub(super) type Params = BTreeMap<String, (Value, Span)>;
+
+/// Check a parameter value's type and range; returns the normalised value (text params from
+/// numbers become strings, integer-valued floats stay floats).
+pub(super) fn check_param(name: &str, v: &Value) -> Result<Value, String> {
+    let Some(kind) = kind_of(name) else {
+        return Err(unknown_param(name));
+    };
+    match kind {
+        Kind::Text => match v {
+            Value::String(_) => Ok(v.clone()),
+            Value::Integer(i) => Ok(Value::String(i.to_string())),
+            _ => Err(format!("`{name}` must be a string, found {}", v.type_str())),
+        },
+        Kind::Bool => match v {
+            Value::Boolean(_) => Ok(v.clone()),
+            _ => Err(format!("`{name}` must be true or false, found {}", v.type_str())),
+        },
+        Kind::Int { positive } => match v {
+            Value::Integer(i) if *i > 0 || (!positive && *i == 0) => Ok(v.clone()),
+            Value::Integer(i) => Err(format!(
+                "`{name}` must be {}, found {i}",
+                if positive { "> 0" } else { "≥ 0" }
+            )),
+            _ => Err(format!("`{name}` must be an integer, found {}", v.type_str())),
+        },
+        Kind::Num(rule) => {
+            let x = match v {
+                Value::Integer(i) => *i as f64,
+                Value::Float(f) => *f,
+                _ => return Err(format!("`{name}` must be a number, found {}", v.type_str())),
+            };
+            let ok = x.is_finite()
+                && match rule {
+                    Rule::Positive => x > 0.0,
+                    Rule::NonNegative => x >= 0.0,
+                    Rule::Negative => x < 0.0,
+                };
+            if ok {
+                Ok(Value::Float(x))
+            } else {
+                let what = match rule {
+                    Rule::Positive => "> 0",
+                    Rule::NonNegative => "≥ 0",
+                    Rule::Negative => "< 0 (compression, tension-positive convention)",
+                };
+                Err(format!("`{name}` must be {what}, found {x}"))
+            }
+        }
+        Kind::Fidelity => match v {
+            Value::String(s) if Fidelity::parse(s).is_some() => Ok(v.clone()),
+            _ => Err(format!("`{name}` must be one of \"draft\", \"standard\", \"reference\"")),
+        },
+    }
+}
+
+pub(super) fn put(ctx: &Ctx, p: &mut Params, name: &str, v: &Spanned<Value>) -> Result<(), CampaignError> {
+    let span = v.span();
+    let nv = check_param(name, v.get_ref()).map_err(|m| ctx.err(Some(span.clone()), m))?;
+    p.insert(name.to_string(), (nv, span));
+    Ok(())
+}
+
+pub(super) fn defaults_table(
+    ctx: &Ctx,
+    p: &mut Params,
+    table: &str,
+    keys: &[(&str, &str)],
+    t: &BTreeMap<String, Spanned<Value>>,
+    skip: &[&str],
+) -> Result<(), CampaignError> {
+    for (k, v) in t {
+        if skip.contains(&k.as_str()) {
+            continue;
+        }
+        let Some((_, param)) = keys.iter().find(|(key, _)| key == k) else {
+            let allowed: Vec<&str> =
+                keys.iter().map(|(k, _)| *k).chain(skip.iter().copied()).collect();
+            return Err(ctx.err(
+                Some(v.span()),
+                format!("unknown key `{k}` in [{table}] (expected one of {})", allowed.join(", ")),
+            ));
+        };
+        put(ctx, p, param, v)?;
+    }
+    Ok(())
+}
+
+pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusClass>, CampaignError> {
+    let e = |m: String| ctx.err(Some(v.span()), m);
+    let Value::Array(a) = v.get_ref() else {
+        return Err(e("`radii` must be a list of { r = .., n = .. } tables".into()));
+    };
+    let mut out = Vec::new();
+    for (i, item) in a.iter().enumerate() {
+        let t = item.as_table().ok_or_else(|| e(format!("radii[{i}] must be {{ r = .., n = .. }}")))?;
+        for k in t.keys() {
+            if k != "r" && k != "n" {
+                return Err(e(format!("radii[{i}]: unknown key `{k}` (expected r, n)")));
+            }
+        }
+        let r = match t.get("r") {
+            Some(Value::Float(f)) => *f,
+            Some(Value::Integer(i)) => *i as f64,
+            _ => return Err(e(format!("radii[{i}]: `r` (a number) is required"))),
+        };
+        if !(r > 0.0 && r.is_finite()) {
+            return Err(e(format!("radii[{i}]: radius must be > 0, found {r}")));
+        }
+        let n = match t.get("n") {
+            Some(Value::Integer(n)) if *n > 0 && *n <= u32::MAX as i64 => *n as u32,
+            _ => return Err(e(format!("radii[{i}]: `n` (an integer > 0) is required"))),
+        };
+        out.push(RadiusClass { r, n });
+    }
+    if out.is_empty() {
+        return Err(e("`radii` must not be empty".into()));
+    }
+    Ok(out)
+}
