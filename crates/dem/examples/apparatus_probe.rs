@@ -1,8 +1,9 @@
 //! Probe: prepare a sample with the apparatus, printing the compaction's progress.
 //! `cargo run --release -p disco-dem --example apparatus_probe -- N [mu] [seed]`
 use disco_dem::*;
-use disco_dem::sample::*;
-use disco_dem::test::*;
+use disco_dem::{apparatus::*, prep::*};
+use disco_dem::prep::sample::*;
+use disco_dem::apparatus::test::*;
 use std::time::Instant;
 
 fn main() {

@@ -4,11 +4,11 @@
 //! distribution name, scaled to `discs`).
 use std::time::Instant;
 
-use disco_dem::control::BoundaryMotion;
-use disco_dem::sample::{SampleSpec, prepare};
-use disco_dem::stage::{Loading, pure_shear, suggested_gain};
-use disco_dem::test::{Event, TestRun};
-use disco_dem::sizes;
+use disco_dem::apparatus::control::BoundaryMotion;
+use disco_dem::prep::sample::{SampleSpec, prepare};
+use disco_dem::apparatus::stage::{Loading, pure_shear, suggested_gain};
+use disco_dem::apparatus::test::{Event, TestRun};
+use disco_dem::prep::sizes;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -47,7 +47,7 @@ fn main() {
         max_cycles: 2_000_000,
         // DISCO_RELAX=1: relax (frozen boundary, 10× damping, to a 5% out-of-balance ratio or
         // 2000 cycles) before every extract, as DISC could.
-        relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::stage::Relax::default()),
+        relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::apparatus::stage::Relax::default()),
         dynamic: None,
         // DISCO_DAMPING: global damping α as a fraction of 2/Δt_crit (default 0.03, the
         // executor's).

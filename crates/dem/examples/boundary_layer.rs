@@ -10,9 +10,9 @@
 //!
 //! `cargo run --release -p disco-dem --example boundary_layer -- 200 400 1000 2000 4000`
 
-use disco_dem::apparatus_measure::{Circle, Tensor, sub_assembly};
-use disco_dem::sample::{SampleSpec, prepare};
-use disco_dem::sizes;
+use disco_dem::apparatus::measure::{Circle, Tensor, sub_assembly};
+use disco_dem::prep::sample::{SampleSpec, prepare};
+use disco_dem::prep::sizes;
 
 fn mean_normal(t: &Tensor) -> f64 {
     0.5 * (t[0][0] + t[1][1])

@@ -1,32 +1,24 @@
 //! disco's 2D distinct element engine: discs, Cundall–Strack contacts, central-difference
-//! integration with global damping, and (in later modules) the flexible-boundary apparatus and
-//! its measurements. Pure computation: no I/O, no async.
+//! integration with global damping; the flexible-boundary apparatus and its measurements;
+//! sample preparation. Pure computation: no I/O, no async.
 //!
-//! Units are the thesis's dimensionless values; stresses are tension positive (METHOD.md).
-//! Equation numbers (x.y) refer to Bathurst (1985).
+//! Three layers, each importing only from those below it:
+//! - [`engine`] — material, discs, domain, the contact law, the neighbour list, the world
+//!   and its cycle, health checks;
+//! - [`apparatus`] — boundary, servo, boundary control, stages, the test run, measurements;
+//! - [`prep`] — size distributions, samples, periodic packings, benchmark samples.
+//!
+//! Units are the thesis's dimensionless values; stresses are tension positive. Equation
+//! numbers (x.y) refer to Bathurst (1985); `docs/method.md` states the method as disco
+//! implements it.
 
-pub mod bench;
-pub mod apparatus_measure;
-pub mod boundary;
-pub mod contact;
-pub mod control;
-pub mod discs;
-pub mod domain;
-pub mod health;
-pub mod material;
-pub mod measure;
-pub mod neighbor;
-pub mod packing;
-pub mod sample;
-pub mod servo;
-pub mod sizes;
-pub mod stage;
-pub mod test;
-pub mod world;
+pub mod apparatus;
+pub mod engine;
+pub mod prep;
 
-pub use discs::{Discs, Kin, Motion};
-pub use domain::Domain;
-pub use health::{DemError, HealthLimits};
-pub use material::{DiscType, Stiffness};
-pub use neighbor::PairForce;
-pub use world::{Contact, CycleStats, Parallel, Params, World};
+pub use engine::discs::{Discs, Kin, Motion};
+pub use engine::domain::Domain;
+pub use engine::health::{DemError, HealthLimits};
+pub use engine::material::{DiscType, Stiffness};
+pub use engine::neighbor::PairForce;
+pub use engine::world::{Contact, CycleStats, Parallel, Params, World};

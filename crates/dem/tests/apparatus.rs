@@ -10,13 +10,14 @@ use std::f64::consts::FRAC_PI_4;
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use disco_dem::apparatus_measure::*;
-use disco_dem::boundary::convex_hull;
-use disco_dem::control::{BoundaryMotion, Control};
-use disco_dem::sample::{Sample, SampleSpec, prepare};
-use disco_dem::stage::*;
-use disco_dem::test::{Event, TestRun};
+use disco_dem::apparatus::measure::*;
+use disco_dem::apparatus::boundary::convex_hull;
+use disco_dem::apparatus::control::{BoundaryMotion, Control};
+use disco_dem::prep::sample::{Sample, SampleSpec, prepare};
+use disco_dem::apparatus::stage::*;
+use disco_dem::apparatus::test::{Event, TestRun};
 use disco_dem::*;
+use disco_dem::{apparatus::*, prep::*};
 
 const SIGMA_N: f64 = -2.0e6;
 
@@ -29,21 +30,21 @@ fn spec(n: usize, mu: f64, seed: u64) -> SampleSpec {
 fn cached_prepare(spec: &SampleSpec) -> Sample {
     use std::hash::{DefaultHasher, Hash, Hasher};
     const SOURCES: &[&str] = &[
-        include_str!("../src/apparatus_measure.rs"),
-        include_str!("../src/boundary.rs"),
-        include_str!("../src/contact.rs"),
-        include_str!("../src/control.rs"),
-        include_str!("../src/discs.rs"),
-        include_str!("../src/domain.rs"),
-        include_str!("../src/health.rs"),
-        include_str!("../src/material.rs"),
-        include_str!("../src/neighbor.rs"),
-        include_str!("../src/sample.rs"),
-        include_str!("../src/servo.rs"),
-        include_str!("../src/sizes.rs"),
-        include_str!("../src/stage.rs"),
-        include_str!("../src/test.rs"),
-        include_str!("../src/world.rs"),
+        include_str!("../src/apparatus/measure.rs"),
+        include_str!("../src/apparatus/boundary.rs"),
+        include_str!("../src/engine/contact.rs"),
+        include_str!("../src/apparatus/control.rs"),
+        include_str!("../src/engine/discs.rs"),
+        include_str!("../src/engine/domain.rs"),
+        include_str!("../src/engine/health.rs"),
+        include_str!("../src/engine/material.rs"),
+        include_str!("../src/engine/neighbor.rs"),
+        include_str!("../src/prep/sample.rs"),
+        include_str!("../src/apparatus/servo.rs"),
+        include_str!("../src/prep/sizes.rs"),
+        include_str!("../src/apparatus/stage.rs"),
+        include_str!("../src/apparatus/test.rs"),
+        include_str!("../src/engine/world.rs"),
     ];
     let mut h = DefaultHasher::new();
     SOURCES.hash(&mut h);
@@ -621,7 +622,7 @@ fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
     run.end_stage_external(0).unwrap();
     assert_eq!(
         run.advance(10_000).unwrap(),
-        Event::StageDone { stage: 0, reason: disco_dem::test::EndReason::Condition(0) }
+        Event::StageDone { stage: 0, reason: disco_dem::apparatus::test::EndReason::Condition(0) }
     );
     assert!(matches!(run.advance(10_000).unwrap(), Event::Finished(_)));
     assert!(run.end_stage_external(0).is_err(), "finished tests have no stage to end");

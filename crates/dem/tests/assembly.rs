@@ -1,8 +1,10 @@
 //! Whole-assembly properties: determinism across thread counts and through serialisation,
 //! and relaxation of a dense polydisperse packing to static equilibrium.
 
-use disco_dem::packing::{PackingSpec, dense_periodic};
+use disco_dem::prep::packing::{PackingSpec, dense_periodic};
 use disco_dem::*;
+use disco_dem::engine::material;
+use disco_dem::prep::packing;
 use std::sync::OnceLock;
 
 /// One dense 1000-disc μ = 0.5 packing per test binary.
@@ -76,7 +78,7 @@ fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
     w.run(2000).unwrap();
     let (fu, fc) = w.unbalanced();
     assert!(fu < 1e-3 * fc, "out-of-balance ratio {}", fu / fc);
-    let s = measure::cell_stress(&w);
+    let s = packing::cell_stress(&w);
     let p = -(s[0][0] + s[1][1]) / 2.0;
     assert!((p - 2.0e6).abs() < 0.02 * 2.0e6, "mean stress {p}");
     let loaded = w.contacts().filter(|c| c.force.fn_ > 0.0).count();
@@ -86,7 +88,7 @@ fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
 
 #[test]
 fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads() {
-    let base = disco_dem::bench::dense_sample(10_000, 3).expect("sample");
+    let base = disco_dem::prep::bench::dense_sample(10_000, 3).expect("sample");
     let run = |threads: usize, parallel: Parallel| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {

@@ -35,7 +35,7 @@ pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format)
     }
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
     let t0 = Instant::now();
-    let mut w = pool.install(|| disco_dem::bench::dense_sample(discs, seed)).context("preparing the sample")?;
+    let mut w = pool.install(|| disco_dem::prep::bench::dense_sample(discs, seed)).context("preparing the sample")?;
     // The neighbour list of a freshly tiled sample is part of its preparation.
     w.prepare();
     let prepare_s = t0.elapsed().as_secs_f64();

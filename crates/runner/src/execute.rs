@@ -17,13 +17,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use disco_dem::apparatus_measure::{Measurement, contact_vectors};
-use disco_dem::control::BoundaryMotion;
-use disco_dem::sample::{self, Sample};
-use disco_dem::servo::{Component, Servo};
-use disco_dem::stage::{EndCondition, Relax, Stage, suggested_gain};
-use disco_dem::test::{EndReason, Event, TestRun};
-use disco_dem::{control::Control, sizes};
+use disco_dem::apparatus::measure::{Measurement, contact_vectors};
+use disco_dem::apparatus::control::BoundaryMotion;
+use disco_dem::prep::sample::{self, Sample};
+use disco_dem::apparatus::servo::{Component, Servo};
+use disco_dem::apparatus::stage::{EndCondition, Relax, Stage, suggested_gain};
+use disco_dem::apparatus::test::{EndReason, Event, TestRun};
+use disco_dem::apparatus::control::Control;
+use disco_dem::prep::sizes;
 use disco_fabric::ContactVector;
 
 use crate::executor::{Executor, JobError, JobSink};

@@ -9,7 +9,7 @@
 //!    toward the centre by at most a fifth of its radius, stopping short of the first disc it
 //!    would touch; a blocked disc slides along the blocker's tangent if that still brings it
 //!    closer. Nothing ever overlaps. Passes stop when the discs barely move.
-//! 3. **DEM compaction with the apparatus** ([`crate::control`], responsive boundary discs),
+//! 3. **DEM compaction with the apparatus** ([`crate::apparatus::control`], responsive boundary discs),
 //!    stages of a [`TestRun`]. In the two frictionless stages the interior discs follow the
 //!    applied strain rate too ([`Control::affine`]): compacted from the boundary alone, a
 //!    sample of a few thousand discs kept a loose core (4000 discs: σn within 0.3 R at 19%
@@ -39,15 +39,15 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::apparatus_measure::{Circle, Measurement, packing, sub_assembly};
-use crate::control::{Apparatus, BoundaryMotion, Control};
-use crate::domain::Domain;
-use crate::health::DemError;
-use crate::material::DiscType;
-use crate::servo::{Component, Servo};
-use crate::stage::{EndCondition, Relax, Stage, suggested_gain};
-use crate::test::{Event, TestError, TestRun};
-use crate::world::World;
+use crate::apparatus::measure::{Circle, Measurement, packing, sub_assembly};
+use crate::apparatus::control::{Apparatus, BoundaryMotion, Control};
+use crate::engine::domain::Domain;
+use crate::engine::health::DemError;
+use crate::engine::material::DiscType;
+use crate::apparatus::servo::{Component, Servo};
+use crate::apparatus::stage::{EndCondition, Relax, Stage, suggested_gain};
+use crate::apparatus::test::{Event, TestError, TestRun};
+use crate::engine::world::World;
 
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum SampleError {
@@ -64,7 +64,7 @@ pub enum SampleError {
 /// What sample to make.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SampleSpec {
-    /// (radius, count) rows (see [`crate::sizes`]).
+    /// (radius, count) rows (see [`crate::prep::sizes`]).
     pub sizes: Vec<(f64, usize)>,
     pub density: f64,
     /// kn·r, constant across sizes (thesis 3.75e10).
@@ -133,7 +133,7 @@ impl SampleSpec {
 
     /// One disc type per size row, with friction `mu`.
     pub fn types(&self, mu: f64) -> Vec<DiscType> {
-        crate::material::size_family(&self.sizes, self.density, self.kn_r, self.ks_over_kn, mu)
+        crate::engine::material::size_family(&self.sizes, self.density, self.kn_r, self.ks_over_kn, mu)
     }
 }
 
@@ -151,7 +151,7 @@ pub struct SampleReport {
     /// Cycles of each compaction stage and why it ended (a re-run of the last two stages,
     /// when the relaxed stress was off by more than 2%, adds entries).
     pub stage_cycles: Vec<u64>,
-    pub stage_ends: Vec<crate::test::EndReason>,
+    pub stage_ends: Vec<crate::apparatus::test::EndReason>,
     /// The final measurement.
     pub final_state: Measurement,
 }
@@ -493,7 +493,7 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
                 // The frictionless and friction stages may stop at their cycle limit (the
                 // sample is then less settled, which the report shows); the mode-1 approach
                 // must reach its stress.
-                if reason == crate::test::EndReason::CycleLimit && stage == 0 {
+                if reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
                     let m = last.as_ref();
                     return Err(SampleError::NotConverged {
                         stage: names[stage].clone(),

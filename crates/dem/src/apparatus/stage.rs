@@ -1,8 +1,8 @@
 //! Stages of a numerical test: a boundary-control setting, when to stop, and when to extract
-//! data (METHOD §3, §6). A test is a list of stages run by [`crate::test::TestRun`].
+//! data (METHOD §3, §6). A test is a list of stages run by [`crate::apparatus::test::TestRun`].
 //!
 //! Stresses are tension positive (σn = −2.0e6 is the thesis's confining stress); strain rates
-//! are per unit time (see [`crate::control`]).
+//! are per unit time (see [`crate::apparatus::control`]).
 //!
 //! Load paths (our reading of the thesis's Figure 5.4, METHOD §6) as stage lists:
 //! - Path 1, pure shear: servos hold σ11 = σ22 = σn, prescribed ε̇12 = ε̇21 > 0
@@ -14,15 +14,15 @@
 //! - Path 3, biaxial extension: σ11 held, ε̇22 > 0 ([`biaxial`] with a positive rate): the
 //!   most compressive direction is x1.
 //! - Path 4: pure shear at constant mean stress σn ([`pure_shear_mean`]: servo on σn only)
-//!   from a special sample (e.g. a K0 = 1.5 anisotropic one, made by [`crate::sample`]): the
+//!   from a special sample (e.g. a K0 = 1.5 anisotropic one, made by [`crate::prep::sample`]): the
 //!   principal direction rotates toward π/4 as the shear develops.
 //! - Unload/reload ([`unload_reload`]): shear to εt₁, servo back to σ = σn·I, shear again.
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{BoundaryMotion, Control};
-use crate::health::DemError;
-use crate::servo::{Component, Servo};
+use crate::apparatus::control::{BoundaryMotion, Control};
+use crate::engine::health::DemError;
+use crate::apparatus::servo::{Component, Servo};
 
 /// When a stage ends. A stage lists several; the first one met ends it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -47,7 +47,7 @@ pub enum EndCondition {
     /// and the void ratio's range over the last `window` extracts below `void_tol`.
     Compacted { tol: f64, window: usize, void_tol: f64 },
     /// Never met by the test itself: the caller ends the stage with
-    /// [`crate::test::TestRun::end_stage_external`] (e.g. the runner's steady-state rule,
+    /// [`crate::apparatus::test::TestRun::end_stage_external`] (e.g. the runner's steady-state rule,
     /// which needs the full force-anisotropy analysis).
     External,
 }
@@ -108,7 +108,7 @@ pub struct Stage {
     pub control: Control,
     /// The stage ends at the first of these that is met.
     pub until: Vec<EndCondition>,
-    /// Hard limit on the stage's cycles (the stage ends with [`crate::test::EndReason::CycleLimit`]).
+    /// Hard limit on the stage's cycles (the stage ends with [`crate::apparatus::test::EndReason::CycleLimit`]).
     pub max_cycles: u64,
     /// Extract data every this many cycles of the stage (0: only at the stage's end). An
     /// extract is always taken when the stage ends.
@@ -185,7 +185,7 @@ pub struct Loading {
 
 impl Loading {
     /// The boundary control of a stage: strain rate `rate` and `servos` with these settings.
-    pub fn control(&self, rate: crate::apparatus_measure::Tensor, servos: Vec<Servo>) -> Control {
+    pub fn control(&self, rate: crate::apparatus::measure::Tensor, servos: Vec<Servo>) -> Control {
         Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, motion: self.motion, affine: false }
     }
 }

@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::apparatus_measure::Tensor;
+use crate::apparatus::measure::Tensor;
 
 /// A stress component the servo can drive, and the strain-rate entries it acts through.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

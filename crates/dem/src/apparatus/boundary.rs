@@ -15,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::world::World;
+use crate::engine::world::World;
 
 /// One side of the boundary polygon, from vertex disc `a` to vertex disc `b` (counter-clockwise).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -253,7 +253,7 @@ mod tests {
     /// circumradius ρ by d, that of the n-gon with apothem ρ cos(π/n) − d.
     #[test]
     fn inner_area_is_the_inset_polygon() {
-        use crate::{Domain, World, material::DiscType};
+        use crate::engine::{domain::Domain, material::DiscType, world::World};
         let corners = |pts: &[[f64; 2]], r: f64| {
             let mut w = World::new(vec![DiscType::thesis(r, 0.5)], Domain::Open).unwrap();
             for p in pts {

@@ -1,16 +1,15 @@
 //! Dense periodic packings: random sequential placement in a loose periodic cell, then
-//! frictionless compaction by a servo on the cell's mean stress, then the requested friction.
-//! A prepared patch can be tiled, which is how large benchmark samples start in seconds
-//! (a periodic patch tiles without seams).
+//! frictionless compaction by a servo on the cell's mean stress ([`cell_stress`]), then the
+//! requested friction. A prepared patch can be tiled, which is how large benchmark samples
+//! start in seconds (a periodic patch tiles without seams). Stresses are tension positive.
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
-use crate::domain::Domain;
-use crate::health::DemError;
-use crate::material::DiscType;
-use crate::measure::cell_stress;
-use crate::world::World;
+use crate::engine::domain::Domain;
+use crate::engine::health::DemError;
+use crate::engine::material::DiscType;
+use crate::engine::world::World;
 
 /// What packing to make.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,7 +28,7 @@ impl PackingSpec {
     /// The thesis-like sample: `thesis-1000` sizes, ρ = 1, kn·r = 3.75e10, σn = −2.0e6.
     pub fn thesis(mu: f64, seed: u64) -> Self {
         PackingSpec {
-            sizes: crate::sizes::named("thesis-1000").expect("shipped distribution parses"),
+            sizes: crate::prep::sizes::named("thesis-1000").expect("shipped distribution parses"),
             density: 1.0,
             kn_r: 3.75e10,
             mu,
@@ -39,7 +38,7 @@ impl PackingSpec {
     }
 
     pub fn types(&self, mu: f64) -> Vec<DiscType> {
-        crate::material::size_family(&self.sizes, self.density, self.kn_r, 1.0, mu)
+        crate::engine::material::size_family(&self.sizes, self.density, self.kn_r, 1.0, mu)
     }
 }
 
@@ -113,7 +112,7 @@ fn sort_spatially(w: &mut World) {
     let mut perm: Vec<usize> = (0..w.discs.len()).collect();
     perm.sort_by_key(|&k| key(w.discs.kin[k].x, w.discs.kin[k].y));
     let d = w.discs.clone();
-    let mut out = crate::discs::Discs::default();
+    let mut out = crate::engine::discs::Discs::default();
     for &k in &perm {
         let n = out.push(d.kin[k].x, d.kin[k].y, d.ty[k], &w.types);
         out.kin[n] = d.kin[k];
@@ -177,6 +176,24 @@ pub fn compact(w: &mut World, sigma_n: f64, max_cycles: u64, tol: f64) -> Result
         }
     }
     Ok(max_cycles)
+}
+
+/// Average stress of a periodic cell from its contacts, σ_ij = (1/V) Σ_c f_i d_j with f the
+/// force on disc i and d the branch vector from i to j (the periodic form of (2.17): the two
+/// contact vectors f⊗(r_i n) and (−f)⊗(−r_j n) of a pair sum to f⊗((r_i + r_j) n) ≈ f⊗d).
+pub fn cell_stress(w: &World) -> [[f64; 2]; 2] {
+    let v = w.domain.area().unwrap_or(f64::NAN);
+    let mut s = [[0.0; 2]; 2];
+    for c in w.contacts() {
+        let f = [c.force.fx, c.force.fy];
+        let l = [c.dist * c.n[0], c.dist * c.n[1]];
+        for a in 0..2 {
+            for b in 0..2 {
+                s[a][b] += f[a] * l[b];
+            }
+        }
+    }
+    s.map(|row| row.map(|x| x / v))
 }
 
 /// Tile a periodic packing `nx × ny` times into a larger periodic cell.

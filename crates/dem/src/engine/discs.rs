@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::material::DiscType;
+use crate::engine::material::DiscType;
 
 /// How the integrator treats a disc.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -11,8 +11,8 @@ pub enum SizesError {
     Bad { line: usize, msg: String },
 }
 
-const THESIS_1000: &str = include_str!("../../../data/sizes/thesis-1000.csv");
-const GAP_GRADED_500: &str = include_str!("../../../data/sizes/gap-graded-500.csv");
+const THESIS_1000: &str = include_str!("../../../../data/sizes/thesis-1000.csv");
+const GAP_GRADED_500: &str = include_str!("../../../../data/sizes/gap-graded-500.csv");
 const KNOWN: [&str; 2] = ["thesis-1000", "gap-graded-500"];
 
 /// (radius, count) rows of a shipped distribution, by name.

@@ -1,5 +1,5 @@
 //! A numerical test as a resumable state machine: a prepared sample, a list of stages
-//! ([`crate::stage`]), and extracts of measurements ([`crate::apparatus_measure`]).
+//! ([`crate::apparatus::stage`]), and extracts of measurements ([`crate::apparatus::measure`]).
 //!
 //! [`TestRun::advance`] runs at most a given number of cycles and returns at the first event
 //! (an extract, a stage's end, the test's end). All state — the world, the apparatus, the
@@ -16,11 +16,11 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::apparatus_measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
-use crate::control::{ActiveControl, Apparatus};
-use crate::health::DemError;
-use crate::stage::{EndCondition, OnDynamic, Stage};
-use crate::world::World;
+use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
+use crate::apparatus::control::{ActiveControl, Apparatus};
+use crate::engine::health::DemError;
+use crate::apparatus::stage::{EndCondition, OnDynamic, Stage};
+use crate::engine::world::World;
 
 #[derive(Debug, Clone, Error, PartialEq)]
 pub enum TestError {
@@ -124,7 +124,7 @@ impl TestRun {
         world.invalidate();
         world.prepare();
         apparatus.refresh(&mut world);
-        apparatus.gauge = crate::apparatus_measure::StrainGauge::new(&world, &apparatus.boundary);
+        apparatus.gauge = crate::apparatus::measure::StrainGauge::new(&world, &apparatus.boundary);
         let base_alpha = world.params.alpha;
         Ok(TestRun {
             world,

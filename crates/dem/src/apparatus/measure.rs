@@ -7,7 +7,7 @@
 //! vectors handed to fabric analysis. Every loaded contact gives two contact vectors (θ and θ+π).
 //!
 //! These functions read the world's contacts, whose pair constants are derived data: a world
-//! just deserialised must be `prepare()`d first ([`crate::test::TestRun`] does this).
+//! just deserialised must be `prepare()`d first ([`crate::apparatus::test::TestRun`] does this).
 //!
 //! Index order: the applied strain rate of (4.20) is v_i = ε̇_ij x_j, while the strain of (4.17)
 //! integrates Δu_j e_i over the boundary, i.e. ε_ij = ∂u_j/∂x_i. The two agree on the symmetric
@@ -18,8 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::boundary::Boundary;
-use crate::world::World;
+use crate::apparatus::boundary::Boundary;
+use crate::engine::world::World;
 
 /// 2×2 tensor, row-major: `t[i][j]`.
 pub type Tensor = [[f64; 2]; 2];
@@ -189,7 +189,7 @@ impl StrainGauge {
         let n = self.vertices.len();
         if n >= 3 {
             let p = &self.start;
-            let (v, _) = crate::boundary::polygon_area_centroid(p);
+            let (v, _) = crate::apparatus::boundary::polygon_area_centroid(p);
             if v > 0.0 {
                 let du: Vec<[f64; 2]> = self
                     .vertices

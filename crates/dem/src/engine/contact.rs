@@ -8,8 +8,8 @@
 //! Features a scene does not use (contact damping, friction) are compiled out through const
 //! generics, so such a scene pays nothing for them in the hot loop.
 
-use crate::discs::Kin;
-use crate::neighbor::{PairConst, PairForce};
+use crate::engine::discs::Kin;
+use crate::engine::neighbor::{PairConst, PairForce};
 
 /// Scene-wide contact constants.
 #[derive(Debug, Clone, Copy)]

@@ -1,10 +1,10 @@
 //! Benchmark samples: a dense thesis-like periodic patch (log-normal sizes, μ = 0.5, σn =
 //! −2.0e6, coordination about 4), tiled when large so preparation stays in seconds.
 
-use crate::health::DemError;
-use crate::packing::{PackingSpec, dense_periodic, tile};
-use crate::sizes;
-use crate::world::World;
+use crate::engine::health::DemError;
+use crate::prep::packing::{PackingSpec, dense_periodic, tile};
+use crate::prep::sizes;
+use crate::engine::world::World;
 
 /// Patch size and tiling for about `n` discs: the smallest k with k² | n and n/k² ≤ 1000, so
 /// n = 1e3, 1e4, 1e5 are met exactly (1000, 4×2500→16×625, 100×1000).

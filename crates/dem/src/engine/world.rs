@@ -10,12 +10,12 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::contact::{LawParams, force_range};
-use crate::discs::{Discs, Kin, Motion};
-use crate::domain::Domain;
-use crate::health::{DemError, HealthLimits};
-use crate::material::DiscType;
-use crate::neighbor::{PairConst, PairForce, Pairs};
+use crate::engine::contact::{LawParams, force_range};
+use crate::engine::discs::{Discs, Kin, Motion};
+use crate::engine::domain::Domain;
+use crate::engine::health::{DemError, HealthLimits};
+use crate::engine::material::DiscType;
+use crate::engine::neighbor::{PairConst, PairForce, Pairs};
 
 /// Discs per block: the unit of work of a cycle and of its reductions (see `cycle_with`).
 pub(crate) const BLOCK: usize = 4096;
@@ -398,7 +398,7 @@ impl World {
     pub fn check_overlaps(&self) -> Result<(), DemError> {
         let limit = self.health.max_overlap;
         let kin = &self.discs.kin;
-        let ratio = |c: &crate::neighbor::PairConst| {
+        let ratio = |c: &crate::engine::neighbor::PairConst| {
             let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
             let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
             (a.r + b.r - (dx * dx + dy * dy).sqrt()) / a.r.min(b.r)
@@ -479,7 +479,7 @@ impl World {
     pub fn deform_affine(&mut self, e: [[f64; 2]; 2], centre: [f64; 2]) {
         let mut moved = 0.0f64;
         for (k, m) in self.discs.kin.iter_mut().zip(&self.discs.motion) {
-            if *m != crate::discs::Motion::Free {
+            if *m != crate::engine::discs::Motion::Free {
                 continue;
             }
             let (dx, dy) = (k.x - centre[0], k.y - centre[1]);

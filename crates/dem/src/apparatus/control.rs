@@ -4,7 +4,7 @@
 //! about the polygon centroid x_c, where the applied strain rate is
 //!
 //! ```text
-//! ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::servo`]),
+//! ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::apparatus::servo`]),
 //! ```
 //!
 //! a servo term being dropped for any entry where it opposes a non-zero prescribed rate and is
@@ -29,13 +29,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::apparatus_measure::{StrainGauge, Tensor, contact_stress};
-use crate::boundary::Boundary;
-use crate::discs::Motion;
-use crate::health::DemError;
-use crate::servo::{Servo, servo_rate};
+use crate::apparatus::measure::{StrainGauge, Tensor, contact_stress};
+use crate::apparatus::boundary::Boundary;
+use crate::engine::discs::Motion;
+use crate::engine::health::DemError;
+use crate::apparatus::servo::{Servo, servo_rate};
 
-use crate::world::World;
+use crate::engine::world::World;
 
 /// How boundary discs move under the applied strain rate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

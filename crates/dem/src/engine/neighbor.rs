@@ -9,9 +9,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::discs::Kin;
-use crate::domain::Domain;
-use crate::material::{DiscType, series};
+use crate::engine::discs::Kin;
+use crate::engine::domain::Domain;
+use crate::engine::material::{DiscType, series};
 
 /// Per-pair constants derived from the two discs' types (series springs, min friction).
 #[derive(Debug, Clone, Copy, Default)]
@@ -101,7 +101,7 @@ impl Pairs {
         }
         self.any_friction = self.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
         let n = kin.len();
-        let block = crate::world::BLOCK;
+        let block = crate::engine::world::BLOCK;
         let blocks = n.div_ceil(block).max(1);
         self.block_pairs = vec![0; blocks + 1];
         for &(i, _) in &self.keys {
