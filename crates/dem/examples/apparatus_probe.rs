@@ -27,13 +27,11 @@ fn main() {
     let mut w = World::new(spec.types(0.0), Domain::Open).unwrap();
     for (p, t) in pos.iter().zip(&ty) { w.add_disc(p[0], p[1], *t); }
     w.set_time_step_fraction(spec.time_step_fraction).unwrap();
-    let (crit, _) = w.critical_time_step();
-    w.params.alpha = spec.damping * 2.0 / crit;
-    w.invalidate();
+    w.set_global_damping(w.damping_of_fraction(spec.damping));
     let mut app = control::Apparatus::new(&mut w);
-    println!("geometric solid fraction {:.4} boundary {}", w.discs.solid_area() / app.boundary.area, app.boundary.vertices.len());
+    println!("geometric solid fraction {:.4} boundary {}", w.discs().solid_area() / app.boundary.area, app.boundary.vertices.len());
     app.refresh(&mut w);
-    let stages = compaction_stages(&spec, w.params.dt);
+    let stages = compaction_stages(&spec, w.params().dt);
     let mut stages = stages; for s in &mut stages { s.max_cycles = 150000; }
     let mut run = TestRun::new(w, app, stages, vec![]).unwrap();
     let t = Instant::now();
@@ -60,16 +58,16 @@ pub fn diagnose(run: &TestRun) {
     let b = &run.apparatus.boundary;
     let c = b.centroid;
     let rh = (b.area / std::f64::consts::PI).sqrt();
-    let mut v: Vec<(f64, usize)> = (0..w.discs.len()).filter(|&k| !b.is_boundary[k]).map(|k| (w.discs.force[k][0].hypot(w.discs.force[k][1]), k)).collect();
+    let mut v: Vec<(f64, usize)> = (0..w.discs().len()).filter(|&k| !b.is_boundary[k]).map(|k| (w.discs().force[k][0].hypot(w.discs().force[k][1]), k)).collect();
     v.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let fc = w.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+    let fc = w.pairs().out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
     for &(f, k) in v.iter().take(5) {
-        let d = &w.discs.kin[k];
+        let d = &w.discs().kin[k];
         let nc = w.contacts().filter(|ct| (ct.i == k || ct.j == k) && ct.force.fn_ > 0.0).count();
         let nb = w.contacts().filter(|ct| (ct.i == k && b.is_boundary[ct.j]) || (ct.j == k && b.is_boundary[ct.i])).count();
         println!("  disc {k}: unbal {:.3} of max, ρ/R {:.3}, contacts {nc} (with boundary {nb}), speed {:.2e}", f / fc, (d.x - c[0]).hypot(d.y - c[1]) / rh, d.vx.hypot(d.vy));
     }
-    let mut s: Vec<(f64, usize)> = (0..w.discs.len()).map(|k| (w.discs.kin[k].vx.hypot(w.discs.kin[k].vy), k)).collect();
+    let mut s: Vec<(f64, usize)> = (0..w.discs().len()).map(|k| (w.discs().kin[k].vx.hypot(w.discs().kin[k].vy), k)).collect();
     s.sort_by(|a, b| b.0.total_cmp(&a.0));
     for &(sp, k) in s.iter().take(3) {
         println!("  fast disc {k}: speed {sp:.2e} boundary {}", b.is_boundary[k]);

@@ -37,7 +37,7 @@ fn main() {
         r.stage_cycles,
         r.stage_ends
     );
-    let dt = s.world.params.dt;
+    let dt = s.world.params().dt;
     let l = Loading {
         gain: suggested_gain(-2.0e6, kn_r, dt),
         integral_cycles: 1000,
@@ -58,7 +58,7 @@ fn main() {
     let rate = env("DISCO_RATE").unwrap_or(5e-7) / dt;
     let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(-2.0e6, rate, eps_t, &l)], vec![]).expect("test");
     let t = Instant::now();
-    let c0 = run.world.cycle;
+    let c0 = run.world.cycle();
     let mut worst: f64 = 0.0;
     run.run_to_end(|e| {
         if let Event::Extract(m) = e {
@@ -80,7 +80,7 @@ fn main() {
         }
     })
     .expect("pure shear");
-    let cycles = run.world.cycle - c0;
+    let cycles = run.world.cycle() - c0;
     let wall = t.elapsed().as_secs_f64();
     println!(
         "pure shear to εt {eps_t}: {cycles} cycles in {wall:.2}s ({:.3e} disc-cycles/s), worst σn error {:.3}%",

@@ -36,8 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let fl = c.force.fx * c.n[0] + c.force.fy * c.n[1];
             match (bi, bj) {
                 (true, true) => own_bb += 0.5 * fl * c.dist / v,
-                (true, false) => own_ib += 0.5 * fl * w.discs.kin[c.i].r / v,
-                (false, true) => own_ib += 0.5 * fl * w.discs.kin[c.j].r / v,
+                (true, false) => own_ib += 0.5 * fl * w.discs().kin[c.i].r / v,
+                (false, true) => own_ib += 0.5 * fl * w.discs().kin[c.j].r / v,
                 _ => {}
             }
         }

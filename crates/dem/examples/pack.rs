@@ -7,11 +7,11 @@ fn main() {
     let (fu, fc) = w.unbalanced();
     println!(
         "cycles {} wall {:.2}s sigma {:?} contacts/disc {:.3} unbalanced {:.2e} rebuilds {}",
-        w.cycle,
+        w.cycle(),
         t.elapsed().as_secs_f64(),
         s,
-        contacts as f64 / w.discs.len() as f64,
+        contacts as f64 / w.discs().len() as f64,
         fu / fc,
-        w.stats.rebuilds
+        w.stats().rebuilds
     );
 }

@@ -20,5 +20,5 @@ pub use engine::discs::{Discs, Kin, Motion};
 pub use engine::domain::Domain;
 pub use engine::health::{DemError, HealthLimits};
 pub use engine::material::{DiscType, Stiffness};
-pub use engine::neighbor::PairForce;
+pub use engine::contact::PairForce;
 pub use engine::world::{Contact, CycleStats, Parallel, Params, World};

@@ -85,7 +85,7 @@ fn shared() -> &'static Sample {
 
 fn loading(w: &World, extract_every: u64) -> Loading {
     Loading {
-        gain: suggested_gain(SIGMA_N, 3.75e10, w.params.dt),
+        gain: suggested_gain(SIGMA_N, 3.75e10, w.params().dt),
         integral_cycles: 1000,
         motion: BoundaryMotion::Responsive,
         extract_every,
@@ -144,12 +144,12 @@ fn shear_to_3_percent(s: &Sample) -> (Vec<Measurement>, TestRun) {
     {
         let s = s.clone();
         let l = loading(&s.world, 4000);
-        let rate = 5e-7 / s.world.params.dt;
+        let rate = 5e-7 / s.world.params().dt;
         let stages = vec![pure_shear(SIGMA_N, rate, 0.03, &l)];
         let mut run = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
         let t = Instant::now();
         let m = run_all(&mut run);
-        eprintln!("pure shear to 3%: {} cycles in {:.2}s", run.world.cycle, t.elapsed().as_secs_f64());
+        eprintln!("pure shear to 3%: {} cycles in {:.2}s", run.world.cycle(), t.elapsed().as_secs_f64());
         for x in &m {
             eprintln!(
                 "  εt {:.4} σn {:.5e} σt {:.4e} θσ {:.4} ratio {:.2e}",
@@ -161,7 +161,7 @@ fn shear_to_3_percent(s: &Sample) -> (Vec<Measurement>, TestRun) {
 }
 
 fn centres(w: &World) -> Vec<[f64; 2]> {
-    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
+    w.discs().kin.iter().map(|k| [k.x, k.y]).collect()
 }
 
 fn sorted(mut v: Vec<usize>) -> Vec<usize> {
@@ -186,8 +186,8 @@ fn boundary_discs_are_the_convex_hull_of_the_centres_before_and_after_deformatio
     assert_eq!(sorted(b.vertices.clone()), sorted(convex_hull(&centres(&run.world))));
     assert_ne!(sorted(before), sorted(s.apparatus.boundary.vertices.clone()), "shear changed the boundary set");
     // Every disc is inside or on the polygon, and V is the shoelace area of the hull.
-    for k in 0..run.world.discs.len() {
-        let d = &run.world.discs.kin[k];
+    for k in 0..run.world.discs().len() {
+        let d = &run.world.discs().kin[k];
         assert!(!b.outside(&run.world, [d.x, d.y]), "disc {k} outside the boundary polygon");
     }
     assert!(b.changes > 0);
@@ -213,7 +213,7 @@ fn hull_update_is_cheap_next_to_a_cycle() {
 #[test]
 fn mode_1_strain_from_boundary_displacements_equals_the_imposed_homogeneous_strain() {
     let s = shared().clone();
-    let dt = s.world.params.dt;
+    let dt = s.world.params().dt;
     let cycles = 5000u64;
     // v_i = L_ij x_j: compression along x1, extension along x2, shear and a rigid rotation.
     let l = [[-2.0e-6 / dt, 0.3e-6 / dt], [0.7e-6 / dt, 1.0e-6 / dt]];
@@ -336,7 +336,7 @@ fn boundary_layer(s: &Sample) -> (f64, f64) {
     let d_raw = rel(&raw, &m.boundary_stress, sn);
     eprintln!(
         "{} discs ({} on the boundary): |(4.16) − (2.5)| = {:.2}% of σn over V_in = {:.4} V, {:.2}% over V (ratio {:.1e})",
-        s.world.discs.len(),
+        s.world.discs().len(),
         m.boundary_discs,
         100.0 * d,
         m.packing.volume_in / m.packing.volume,
@@ -387,7 +387,7 @@ fn the_dense_isotropic_sample_is_isotropic_and_quasi_static() {
     eprintln!("mean out-of-balance ratio {:.2e}", m.balance.mean_ratio);
     assert!(m.balance.mean_ratio > 0.0 && m.balance.mean_ratio < 0.01, "mean ratio {:.2e}", m.balance.mean_ratio);
     // Speeds: under 1e-5 of the smallest radius per cycle.
-    assert!(m.balance.max_speed * s.world.params.dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
+    assert!(m.balance.max_speed * s.world.params().dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
     assert!(shared().report.final_state.balance.quasi_static, "the 400-disc sample too");
     assert!((m.stress_inv.sigma_n - SIGMA_N).abs() < 0.03 * SIGMA_N.abs(), "σn {}", m.stress_inv.sigma_n);
     assert!(m.stress_inv.sigma_t < 0.03 * SIGMA_N.abs(), "isotropic: σt {}", m.stress_inv.sigma_t);
@@ -449,7 +449,7 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     let s = shared().clone();
     let mut l = loading(&s.world, 1000);
     l.relax = Some(Relax { damping_factor: 10.0, tol: 0.05, max_cycles: 300 });
-    let rate = 1e-6 / s.world.params.dt;
+    let rate = 1e-6 / s.world.params().dt;
     let stages = vec![pure_shear(SIGMA_N, rate, 0.004, &l), servo_to(SIGMA_N, SIGMA_N, 500, 0.01, 0.5, &l)];
     let mut a = TestRun::new(s.world.clone(), s.apparatus.clone(), stages.clone(), vec![]).unwrap();
     let ma = run_all(&mut a);
@@ -471,8 +471,8 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     }
     assert!(ma.len() >= 4);
     assert_eq!(ma, mb, "extracts differ");
-    assert_eq!(a.world.cycle, b.world.cycle);
-    for (x, y) in a.world.discs.kin.iter().zip(&b.world.discs.kin) {
+    assert_eq!(a.world.cycle(), b.world.cycle());
+    for (x, y) in a.world.discs().kin.iter().zip(&b.world.discs().kin) {
         assert_eq!(x, y);
     }
 }
@@ -513,7 +513,7 @@ fn run_stages(stages: Vec<Stage>) -> (Vec<Measurement>, Vec<(usize, test::EndRea
 fn unload_reload_returns_to_the_hydrostatic_state_and_shears_again() {
     let w = &shared().world;
     let l = loading(w, 2000);
-    let rate = 1e-6 / w.params.dt;
+    let rate = 1e-6 / w.params().dt;
     let stages = unload_reload(1, SIGMA_N, rate, 0.01, 0.015, 2000, &l).unwrap();
     assert_eq!(stages.len(), 3);
     let (m, ends) = run_stages(stages);
@@ -537,7 +537,7 @@ fn unload_reload_returns_to_the_hydrostatic_state_and_shears_again() {
 fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
     let w = &shared().world;
     let l = loading(w, 2000);
-    let rate = 5e-7 / w.params.dt;
+    let rate = 5e-7 / w.params().dt;
     let (m, _) = run_stages(load_path(2, SIGMA_N, rate, 0.01, &l).unwrap());
     for x in m.iter().filter(|x| x.strain_inv.eps_t > 0.003) {
         assert!((x.stress[0][0] - SIGMA_N).abs() < 0.01 * SIGMA_N.abs(), "σ11 {}", x.stress[0][0]);
@@ -562,7 +562,7 @@ fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
     let mut l = loading(w, 0);
     // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at once.
     l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Stop });
-    let rate = 1e-6 / w.params.dt;
+    let rate = 1e-6 / w.params().dt;
     let s = shared().clone();
     let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
     let r = run.run_to_end(|_| {}).unwrap();
@@ -580,7 +580,7 @@ fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
 fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
     let w = &shared().world;
     let l = loading(w, 1000);
-    let rate = 1e-6 / w.params.dt;
+    let rate = 1e-6 / w.params().dt;
     let steady = |tol: f64| {
         let mut st = pure_shear(SIGMA_N, rate, 0.008, &l);
         st.until.push(EndCondition::SteadyState(SteadyRule {
@@ -606,7 +606,7 @@ fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
 fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
     let s = shared();
     let l = loading(&s.world, 200);
-    let mut st = pure_shear(SIGMA_N, 5e-7 / s.world.params.dt, 0.5, &l);
+    let mut st = pure_shear(SIGMA_N, 5e-7 / s.world.params().dt, 0.5, &l);
     st.until = vec![EndCondition::External];
     let mut run = TestRun::new(s.world.clone(), s.apparatus.clone(), vec![st], vec![]).unwrap();
     // Without the caller's word, the stage goes on through extracts.

@@ -16,24 +16,23 @@ fn packing() -> &'static World {
 /// Every bit of the dynamic state.
 fn bits(w: &World) -> Vec<u64> {
     let mut v = Vec::new();
-    for k in &w.discs.kin {
+    for k in &w.discs().kin {
         v.extend([k.x, k.y, k.vx, k.vy, k.w].map(f64::to_bits));
     }
-    v.extend(w.discs.rot.iter().map(|x| x.to_bits()));
-    v.extend(w.pairs.fs.iter().map(|x| x.to_bits()));
+    v.extend(w.discs().rot.iter().map(|x| x.to_bits()));
+    v.extend(w.pairs().fs.iter().map(|x| x.to_bits()));
     v
 }
 
 /// Shake the packing: a shear-like velocity field, so contacts slide and rebuild.
 fn shaken() -> World {
     let mut w = packing().clone();
-    for k in &mut w.discs.kin {
-        k.vx += 10.0 * (k.y * 0.1).sin();
-        k.vy += 10.0 * (k.x * 0.1).cos();
+    for k in 0..w.discs().len() {
+        let d = w.discs().kin[k];
+        w.set_velocity(k, [d.vx + 10.0 * (d.y * 0.1).sin(), d.vy + 10.0 * (d.x * 0.1).cos()]);
     }
-    w.params.beta = 1e-7;
-    w.params.alpha = 0.0;
-    w.invalidate();
+    w.set_contact_damping(1e-7);
+    w.set_global_damping(0.0);
     w
 }
 
@@ -41,7 +40,7 @@ fn run_on(threads: usize, parallel: Parallel, cycles: u64) -> World {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let mut w = shaken();
-        w.parallel = parallel;
+        w.set_parallel(parallel);
         w.run(cycles).expect("stable run");
         w
     })
@@ -52,8 +51,8 @@ fn a_1000_disc_run_is_bit_identical_on_one_and_two_threads() {
     let one = run_on(1, Parallel::Never, 3000);
     let two = run_on(2, Parallel::Always, 3000);
     let three = run_on(3, Parallel::Always, 3000);
-    assert!(one.stats.rebuilds > packing().stats.rebuilds, "the run rebuilt its neighbour list");
-    assert!(one.pairs.fs.iter().any(|&f| f != 0.0), "shear springs are loaded");
+    assert!(one.stats().rebuilds > packing().stats().rebuilds, "the run rebuilt its neighbour list");
+    assert!(one.pairs().fs.iter().any(|&f| f != 0.0), "shear springs are loaded");
     assert_eq!(bits(&one), bits(&two));
     assert_eq!(bits(&one), bits(&three));
 }
@@ -72,8 +71,8 @@ fn a_run_restored_from_its_serialised_state_continues_bit_identically() {
 #[test]
 fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
     let mut w = packing().clone();
-    assert_eq!(w.discs.len(), 1000);
-    let radii: Vec<f64> = w.types.iter().map(|t| t.radius).collect();
+    assert_eq!(w.discs().len(), 1000);
+    let radii: Vec<f64> = w.types().iter().map(|t| t.radius).collect();
     assert!(radii.iter().cloned().fold(0.0, f64::max) / radii.iter().cloned().fold(9.0, f64::min) >= 3.0);
     w.run(2000).unwrap();
     let (fu, fc) = w.unbalanced();
@@ -82,7 +81,7 @@ fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
     let p = -(s[0][0] + s[1][1]) / 2.0;
     assert!((p - 2.0e6).abs() < 0.02 * 2.0e6, "mean stress {p}");
     let loaded = w.contacts().filter(|c| c.force.fn_ > 0.0).count();
-    let gamma = 2.0 * loaded as f64 / w.discs.len() as f64;
+    let gamma = 2.0 * loaded as f64 / w.discs().len() as f64;
     assert!(gamma > 3.0 && gamma < 4.5, "coordination {gamma}");
 }
 
@@ -93,18 +92,18 @@ fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads(
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
             let mut w = base.clone();
-            for k in &mut w.discs.kin {
-                k.vx += 5.0 * (k.y * 0.05).sin();
+            for k in 0..w.discs().len() {
+                let d = w.discs().kin[k];
+                w.set_velocity(k, [d.vx + 5.0 * (d.y * 0.05).sin(), d.vy]);
             }
-            w.params.alpha = 0.0;
-            w.parallel = parallel;
-            w.invalidate();
+            w.set_global_damping(0.0);
+            w.set_parallel(parallel);
             w.run(400).expect("stable run");
             w
         })
     };
     let (one, two) = (run(1, Parallel::Never), run(2, Parallel::Always));
-    assert!(one.pairs.fs.iter().any(|&f| f != 0.0));
+    assert!(one.pairs().fs.iter().any(|&f| f != 0.0));
     assert_eq!(bits(&one), bits(&two));
 }
 
@@ -121,9 +120,9 @@ fn affine_compaction_moves_free_discs_exactly_and_the_contacts_stay_complete() {
     }
     w.set_time_step_fraction(0.2).unwrap();
     let c = [2.3 * 14.5, 2.3 * 14.5];
-    let before: Vec<[f64; 2]> = w.discs.kin.iter().map(|k| [k.x, k.y]).collect();
+    let before: Vec<[f64; 2]> = w.discs().kin.iter().map(|k| [k.x, k.y]).collect();
     w.deform_affine([[-0.01, 0.002], [0.0, -0.01]], c);
-    for (k, p) in w.discs.kin.iter().zip(&before) {
+    for (k, p) in w.discs().kin.iter().zip(&before) {
         let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
         assert_eq!((k.x, k.y), (p[0] + (-0.01 * dx + 0.002 * dy), p[1] + (-0.01 * dy)));
     }
@@ -131,7 +130,7 @@ fn affine_compaction_moves_free_discs_exactly_and_the_contacts_stay_complete() {
         w.deform_affine([[-1e-3, 0.0], [0.0, -1e-3]], c);
         w.step().unwrap();
     }
-    let kin = &w.discs.kin;
+    let kin = &w.discs().kin;
     let mut brute = Vec::new();
     for i in 0..kin.len() {
         for j in i + 1..kin.len() {

@@ -39,12 +39,12 @@ pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format)
     // The neighbour list of a freshly tiled sample is part of its preparation.
     w.prepare();
     let prepare_s = t0.elapsed().as_secs_f64();
-    let rebuilds0 = w.stats.rebuilds;
+    let rebuilds0 = w.stats().rebuilds;
     let t1 = Instant::now();
     pool.install(|| w.run(cycles)).context("benchmark run")?;
     let wall_s = t1.elapsed().as_secs_f64();
     let contacts = w.contacts().filter(|c| c.force.fn_ > 0.0).count();
-    let n = w.discs.len();
+    let n = w.discs().len();
     let r = Report {
         discs: n,
         cycles,
@@ -54,8 +54,8 @@ pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format)
         disc_cycles_per_s: n as f64 * cycles as f64 / wall_s,
         prepare_s,
         coordination: 2.0 * contacts as f64 / n as f64,
-        neighbor_rebuilds: w.stats.rebuilds - rebuilds0,
-        pairs: w.pairs.len(),
+        neighbor_rebuilds: w.stats().rebuilds - rebuilds0,
+        pairs: w.pairs().len(),
     };
     match format {
         Format::Json => println!("{}", serde_json::to_string(&r)?),

@@ -246,23 +246,20 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
         return Err(fatal("the job has no stages"));
     }
     let Sample { mut world, apparatus, .. } = prepared_sample(job, sink)?;
-    for t in &mut world.types {
-        t.mu = job.material.mu;
-        t.cohesion = job.material.cohesion;
-    }
-    world.params.beta = job.material.beta.unwrap_or(0.0);
+    world.set_friction(job.material.mu);
+    world.set_cohesion(job.material.cohesion);
+    world.set_contact_damping(job.material.beta.unwrap_or(0.0));
     world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
-    world.invalidate();
     let (crit, _) = world.critical_time_step();
     let dt_standard = FRAC_STANDARD * crit;
-    let dt = world.params.dt;
+    let dt = world.params().dt;
     let mut stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
     for s in &mut stages {
         // dt-dependent quantities were computed with the world's Δt; per-time rates too.
         s.validate().map_err(fatal)?;
     }
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
-    let start = world.cycle;
+    let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
     Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total, dynamic_run: 0 })
 }

@@ -37,8 +37,9 @@ use crate::apparatus::servo::{Servo, servo_rate};
 
 use crate::engine::world::World;
 
-/// How boundary discs move under the applied strain rate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// How boundary discs move under the applied strain rate. No default: production uses
+/// `Responsive`; `Prescribed` is for kinematic checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum BoundaryMotion {
     /// Velocity from (4.20), then respond to own forces for one step (DISC).
     Responsive,
@@ -49,7 +50,6 @@ pub enum BoundaryMotion {
     /// grows with the compressive strain and the run stops with an overlap error at
     /// εt ≈ 8.5%; before that the rigidly driven rim raises sin φ to 0.6–0.74, against
     /// 0.35–0.40 with [`BoundaryMotion::Responsive`]. Use Responsive for tests to 10–20%.
-    #[default]
     Prescribed,
 }
 
@@ -234,7 +234,8 @@ pub struct Apparatus {
 }
 
 impl Apparatus {
-    /// An apparatus on the world's current discs (strain zero, no rate).
+    /// An apparatus on the world's current discs (strain zero, no rate, responsive boundary
+    /// discs: a stage sets its own [`Control::motion`] when it begins).
     pub fn new(w: &mut World) -> Self {
         w.prepare();
         let boundary = Boundary::new(w);
@@ -249,7 +250,7 @@ impl Apparatus {
             frozen: false,
             affine: false,
         };
-        a.set_motion(w, BoundaryMotion::Prescribed);
+        a.apply_motions(w);
         a.stress = contact_stress(w, &a.boundary);
         a
     }
@@ -266,7 +267,7 @@ impl Apparatus {
             if w.discs.motion[k] != want {
                 w.set_motion(k, want);
                 if want == Motion::Prescribed {
-                    w.discs.kin[k].w = 0.0;
+                    w.set_spin(k, 0.0);
                 }
             }
         }
@@ -292,36 +293,16 @@ impl Apparatus {
 
     /// One cycle: boundary velocities from (4.20), then the DEM cycle.
     ///
-    /// Boundary discs are [`Motion::Prescribed`] in the world, so the velocity set here is the
-    /// one they move with and the one the contact law sees. A responsive boundary disc adds
-    /// its own response to its contact forces, by the update (4.14):
-    /// v = ε̇(x − x_c) + F Δt/(m(1+αΔt/2)), ω ← ω(1−αΔt/2)/(1+αΔt/2) + M Δt/(I(1+αΔt/2)),
-    /// using the forces of the previous cycle (the world computes forces and integrates in one
-    /// pass, so this is the only order that keeps the contact law's velocity equal to the
-    /// disc's actual motion; the one-cycle lag is stable at the mobility k Δt²/m ≤ 4 frac²).
+    /// Boundary discs are [`Motion::Prescribed`] in the world, so the velocity set here
+    /// ([`World::drive`]) is the one they move with and the one the contact law sees; a
+    /// responsive boundary disc adds its own response to its contact forces by (4.14).
     pub fn cycle(&mut self, w: &mut World) -> Result<(), DemError> {
         let c = self.boundary.centroid;
         let l = if self.frozen { [[0.0; 2]; 2] } else { self.rate };
         let respond = !self.frozen && self.motion == BoundaryMotion::Responsive;
-        let (dt, alpha) = (w.params.dt, w.params.alpha);
-        let a = 0.5 * alpha * dt;
-        let c1 = (1.0 - a) / (1.0 + a);
-        for &k in &self.boundary.vertices {
-            let (vx, vy, spin) = if respond {
-                let t = &w.types[w.discs.ty[k] as usize];
-                let f = w.discs.force[k];
-                let (am, ai) = (dt / (t.mass() * (1.0 + a)), dt / (t.inertia() * (1.0 + a)));
-                (f[0] * am, f[1] * am, w.discs.kin[k].w * c1 + f[2] * ai)
-            } else {
-                (0.0, 0.0, 0.0)
-            };
-            let d = &mut w.discs.kin[k];
-            let (dx, dy) = (d.x - c[0], d.y - c[1]);
-            d.vx = l[0][0] * dx + l[0][1] * dy + vx;
-            d.vy = l[1][0] * dx + l[1][1] * dy + vy;
-            d.w = spin;
-        }
+        w.drive(&self.boundary.vertices, l, c, respond);
         if self.affine && !self.frozen {
+            let dt = w.params.dt;
             w.deform_affine(l.map(|r| r.map(|x| x * dt)), c);
         }
         w.step()

@@ -121,7 +121,6 @@ impl TestRun {
         }
         // Derived data (pair constants) must exist before the first measurement, also for a
         // world just loaded from a checkpoint.
-        world.invalidate();
         world.prepare();
         apparatus.refresh(&mut world);
         apparatus.gauge = crate::apparatus::measure::StrainGauge::new(&world, &apparatus.boundary);
@@ -167,16 +166,11 @@ impl TestRun {
     fn begin_stage(&mut self) {
         let st = &self.stages[self.stage];
         if let Some(mu) = st.mu {
-            for t in &mut self.world.types {
-                t.mu = mu;
-            }
-            self.world.invalidate();
+            self.world.set_friction(mu);
         }
         if let Some(d) = st.damping {
-            let (crit, _) = self.world.critical_time_step();
-            self.base_alpha = d * 2.0 / crit;
-            self.world.params.alpha = self.base_alpha;
-            self.world.invalidate();
+            self.base_alpha = self.world.damping_of_fraction(d);
+            self.world.set_global_damping(self.base_alpha);
         }
         let control = st.control.clone();
         self.apparatus.set_motion(&mut self.world, control.motion);
@@ -195,7 +189,6 @@ impl TestRun {
         if !self.ready {
             // After loading: derived data (pair constants, adjacency) must exist before the
             // next measurement; prepare() does now what the next cycle would have done.
-            self.world.invalidate();
             self.world.prepare();
             self.ready = true;
         }
@@ -310,8 +303,7 @@ impl TestRun {
         if self.stages[self.stage].relax.is_some() {
             self.apparatus.set_frozen(&mut self.world, true);
             let f = self.stages[self.stage].relax.map_or(1.0, |r| r.damping_factor);
-            self.world.params.alpha = self.base_alpha * f;
-            self.world.invalidate();
+            self.world.set_global_damping(self.base_alpha * f);
             self.phase = Phase::Relaxing { cycles: 0, end };
         } else {
             self.extract(end);
@@ -330,8 +322,7 @@ impl TestRun {
         let done = cycles >= r.max_cycles
             || (check && balance(&self.world, &self.apparatus.boundary).ratio < r.tol);
         if done {
-            self.world.params.alpha = self.base_alpha;
-            self.world.invalidate();
+            self.world.set_global_damping(self.base_alpha);
             self.apparatus.set_frozen(&mut self.world, false);
             self.phase = Phase::Running;
             self.extract(end);

@@ -1,4 +1,9 @@
-//! The contact law (METHOD §1), one kernel for every scene.
+//! The contact law, whole: its per-pair constants and the mixing rules that make them from
+//! the two discs' types ([`PairConst::mix`]), its scene-wide constants ([`LawParams`]), the
+//! kernel ([`pair_force`], one for every scene) and what it returns ([`PairForce`]). The law
+//! is Cundall and Strack's linear spring–slider with optional viscous dashpots, (4.4)–(4.7).
+//! A different law is a file with the same four items; the neighbour list and the world call
+//! only these.
 //!
 //! For discs A = i and B = j: unit normal n from A to B, tangent t = (−n_y, n_x), overlap
 //! δ = r_A + r_B − |x_B − x_A|. Fn is positive in compression; Fs is the shear force on A along
@@ -8,8 +13,68 @@
 //! Features a scene does not use (contact damping, friction) are compiled out through const
 //! generics, so such a scene pays nothing for them in the hot loop.
 
+use serde::{Deserialize, Serialize};
+
 use crate::engine::discs::Kin;
-use crate::engine::neighbor::{PairConst, PairForce};
+use crate::engine::material::DiscType;
+
+/// Per-pair constants derived from the two discs' types by the mixing rules of
+/// [`PairConst::mix`], computed when the pair list is rebuilt, not per cycle.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PairConst {
+    pub i: u32,
+    pub j: u32,
+    pub kn: f64,
+    pub ks: f64,
+    pub mu: f64,
+    pub coh: f64,
+    /// Periodic image shift added to x_j − x_i.
+    pub sx: f64,
+    pub sy: f64,
+}
+
+/// What the last force pass computed for a pair (zero when the discs do not touch).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct PairForce {
+    /// Normal force, positive in compression (includes the normal dashpot).
+    pub fn_: f64,
+    /// Shear force on disc i along +t, t = (−n_y, n_x) (includes the shear dashpot).
+    pub ft: f64,
+    /// Resultant contact force on disc i (disc j gets the opposite).
+    pub fx: f64,
+    pub fy: f64,
+}
+
+impl PairConst {
+    /// The mixing rules: normal and shear springs in series ([`series`]), the smaller
+    /// friction coefficient and the smaller cohesion of the two types. `shift` is the
+    /// periodic image shift added to x_j − x_i (zero in an open scene).
+    pub(crate) fn mix(i: u32, j: u32, a: &DiscType, b: &DiscType, shift: [f64; 2]) -> PairConst {
+        PairConst {
+            i,
+            j,
+            kn: series(a.kn(), b.kn()),
+            ks: series(a.ks(), b.ks()),
+            mu: a.mu.min(b.mu),
+            coh: a.cohesion.min(b.cohesion),
+            sx: shift[0],
+            sy: shift[1],
+        }
+    }
+
+    /// The pair can carry shear (μ > 0 or cohesion > 0), so the kernel's friction branch is
+    /// needed.
+    pub(crate) fn carries_shear(&self) -> bool {
+        self.mu > 0.0 || self.coh > 0.0
+    }
+}
+
+/// Springs in series, k = kA kB / (kA + kB): the contact stiffness of two discs' own
+/// stiffnesses (docs/method.md §1).
+#[inline]
+pub fn series(ka: f64, kb: f64) -> f64 {
+    if ka + kb > 0.0 { ka * kb / (ka + kb) } else { 0.0 }
+}
 
 /// Scene-wide contact constants.
 #[derive(Debug, Clone, Copy)]

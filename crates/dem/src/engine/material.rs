@@ -92,9 +92,3 @@ pub fn size_family(sizes: &[(f64, usize)], density: f64, kn_r: f64, ks_over_kn: 
         .map(|&(radius, _)| DiscType { radius, density, stiffness: Stiffness::KnR(kn_r), ks_over_kn, mu, cohesion: 0.0 })
         .collect()
 }
-
-/// Springs in series, k = kA kB / (kA + kB) (METHOD §1).
-#[inline]
-pub fn series(ka: f64, kb: f64) -> f64 {
-    if ka + kb > 0.0 { ka * kb / (ka + kb) } else { 0.0 }
-}

@@ -9,35 +9,14 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::engine::contact::{PairConst, PairForce};
 use crate::engine::discs::Kin;
 use crate::engine::domain::Domain;
-use crate::engine::material::{DiscType, series};
+use crate::engine::material::DiscType;
 
-/// Per-pair constants derived from the two discs' types (series springs, min friction).
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct PairConst {
-    pub i: u32,
-    pub j: u32,
-    pub kn: f64,
-    pub ks: f64,
-    pub mu: f64,
-    pub coh: f64,
-    /// Periodic image shift added to x_j − x_i.
-    pub sx: f64,
-    pub sy: f64,
-}
-
-/// What the last force pass computed for a pair (zero when the discs do not touch).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct PairForce {
-    /// Normal force, positive in compression (includes the normal dashpot).
-    pub fn_: f64,
-    /// Shear force on disc i along +t, t = (−n_y, n_x) (includes the shear dashpot).
-    pub ft: f64,
-    /// Resultant contact force on disc i (disc j gets the opposite).
-    pub fx: f64,
-    pub fy: f64,
-}
+/// Discs per block: the unit of work of a cycle and of its reductions (see
+/// [`crate::engine::world`]). The pair list is cut at block boundaries ([`Pairs::refresh`]).
+pub(crate) const BLOCK: usize = 4096;
 
 /// The neighbour list with the persistent contact state.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -88,20 +67,11 @@ impl Pairs {
         for (p, &(i, j)) in self.keys.iter().enumerate() {
             let (ta, tb) = (&types[ty[i as usize] as usize], &types[ty[j as usize] as usize]);
             let img = self.img[p];
-            self.consts.push(PairConst {
-                i,
-                j,
-                kn: series(ta.kn(), tb.kn()),
-                ks: series(ta.ks(), tb.ks()),
-                mu: ta.mu.min(tb.mu),
-                coh: ta.cohesion.min(tb.cohesion),
-                sx: img[0] as f64 * lx,
-                sy: img[1] as f64 * ly,
-            });
+            self.consts.push(PairConst::mix(i, j, ta, tb, [img[0] as f64 * lx, img[1] as f64 * ly]));
         }
-        self.any_friction = self.consts.iter().any(|c| c.mu > 0.0 || c.coh > 0.0);
+        self.any_friction = self.consts.iter().any(PairConst::carries_shear);
         let n = kin.len();
-        let block = crate::engine::world::BLOCK;
+        let block = BLOCK;
         let blocks = n.div_ceil(block).max(1);
         self.block_pairs = vec![0; blocks + 1];
         for &(i, _) in &self.keys {

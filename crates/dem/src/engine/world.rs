@@ -10,15 +10,12 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::engine::contact::{LawParams, force_range};
+use crate::engine::contact::{LawParams, PairConst, PairForce, force_range};
 use crate::engine::discs::{Discs, Kin, Motion};
 use crate::engine::domain::Domain;
 use crate::engine::health::{DemError, HealthLimits};
 use crate::engine::material::DiscType;
-use crate::engine::neighbor::{PairConst, PairForce, Pairs};
-
-/// Discs per block: the unit of work of a cycle and of its reductions (see `cycle_with`).
-pub(crate) const BLOCK: usize = 4096;
+use crate::engine::neighbor::{BLOCK, Pairs};
 /// Below this many discs the parallel path costs more than it saves.
 const PAR_MIN_DISCS: usize = 8192;
 
@@ -56,18 +53,24 @@ pub struct CycleStats {
     pub rebuilds: u64,
 }
 
+/// A scene: disc types, discs, their pair list, the domain and the numerical settings.
+///
+/// The world keeps its own invariants: its fields are private to the crate, and every setter
+/// that changes something derived data depend on (types, motion modes, Δt, α, the discs
+/// themselves) marks them stale, so they are rebuilt before the next force pass. Callers
+/// never refresh anything by hand.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct World {
-    pub types: Vec<DiscType>,
-    pub discs: Discs,
-    pub pairs: Pairs,
-    pub domain: Domain,
-    pub params: Params,
-    pub health: HealthLimits,
-    pub parallel: Parallel,
+    pub(crate) types: Vec<DiscType>,
+    pub(crate) discs: Discs,
+    pub(crate) pairs: Pairs,
+    pub(crate) domain: Domain,
+    pub(crate) params: Params,
+    pub(crate) health: HealthLimits,
+    pub(crate) parallel: Parallel,
     /// Cycles done.
-    pub cycle: u64,
-    pub stats: CycleStats,
+    pub(crate) cycle: u64,
+    pub(crate) stats: CycleStats,
     /// Upper bound of any disc's displacement since the last neighbour rebuild.
     disp_bound: f64,
     /// Derived data must be recomputed before the next force pass (always after loading).
@@ -143,14 +146,8 @@ impl World {
         self.stale = true;
     }
 
-    /// Mark derived data (per-disc factors, pair constants) for recomputation, e.g. after
-    /// changing types, motion modes, α or Δt.
-    pub fn invalidate(&mut self) {
-        self.stale = true;
-    }
-
-    /// Force a neighbour rebuild before the next cycle (e.g. after moving discs by hand).
-    pub fn invalidate_neighbors(&mut self) {
+    /// Force a neighbour rebuild before the next cycle.
+    fn invalidate_neighbors(&mut self) {
         self.disp_bound = f64::INFINITY;
     }
 
@@ -160,11 +157,118 @@ impl World {
         self.stale = true;
     }
 
+    /// The friction coefficient μ of every disc type.
+    pub fn set_friction(&mut self, mu: f64) {
+        for t in &mut self.types {
+            t.mu = mu;
+        }
+        self.stale = true;
+    }
+
+    /// The cohesion c of every disc type (|Fs| ≤ μFn + c).
+    pub fn set_cohesion(&mut self, c: f64) {
+        for t in &mut self.types {
+            t.cohesion = c;
+        }
+        self.stale = true;
+    }
+
+    /// Global (mass-proportional) damping α of (4.10), 1/time.
+    pub fn set_global_damping(&mut self, alpha: f64) {
+        self.params.alpha = alpha;
+        self.stale = true;
+    }
+
+    /// The global damping α that is `fraction` of 2/Δt_crit, the contact frequency √(k/m) of
+    /// the disc type that sets the critical step (4.15): how damping is given in settings.
+    pub fn damping_of_fraction(&self, fraction: f64) -> f64 {
+        let (crit, _) = self.critical_time_step();
+        fraction * 2.0 / crit
+    }
+
+    /// Viscous contact damping β of (4.7) (read by every force pass; nothing derived).
+    pub fn set_contact_damping(&mut self, beta: f64) {
+        self.params.beta = beta;
+    }
+
+    /// Body force per unit mass (read by every cycle; nothing derived).
+    pub fn set_gravity(&mut self, g: [f64; 2]) {
+        self.params.gravity = g;
+    }
+
+    /// When to use rayon inside this scene (results are the same either way).
+    pub fn set_parallel(&mut self, p: Parallel) {
+        self.parallel = p;
+    }
+
+    /// Limits of the health checks.
+    pub fn set_health(&mut self, h: HealthLimits) {
+        self.health = h;
+    }
+
+    /// Set disc `k`'s velocity v(N−½) (its position and everything derived are unchanged).
+    pub fn set_velocity(&mut self, k: usize, v: [f64; 2]) {
+        let d = &mut self.discs.kin[k];
+        d.vx = v[0];
+        d.vy = v[1];
+    }
+
+    /// Set disc `k`'s angular velocity ω(N−½), counter-clockwise positive.
+    pub fn set_spin(&mut self, k: usize, w: f64) {
+        self.discs.kin[k].w = w;
+    }
+
+    /// Replace the discs (renumbered, tiled…); the pair list starts afresh.
+    pub(crate) fn set_discs(&mut self, discs: Discs) {
+        self.discs = discs;
+        self.pairs = Pairs::default();
+        self.stale = true;
+        self.invalidate_neighbors();
+    }
+
+    pub fn types(&self) -> &[DiscType] {
+        &self.types
+    }
+
+    pub fn discs(&self) -> &Discs {
+        &self.discs
+    }
+
+    /// The pair list, with the shear springs and the last force pass.
+    pub fn pairs(&self) -> &Pairs {
+        &self.pairs
+    }
+
+    pub fn domain(&self) -> Domain {
+        self.domain
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    pub fn health(&self) -> &HealthLimits {
+        &self.health
+    }
+
+    pub fn parallel(&self) -> Parallel {
+        self.parallel
+    }
+
+    /// Cycles done.
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    pub fn stats(&self) -> &CycleStats {
+        &self.stats
+    }
+
     /// Recompute everything derived from types, motion modes, Δt and α (cheap: O(N + pairs)).
     fn refresh(&mut self) {
         let p = self.params;
-        let a = 0.5 * p.alpha * p.dt;
-        let (c1, c2) = ((1.0 - a) / (1.0 + a), p.dt / (1.0 + a));
+        let (c1, den) = damping_factors(p.alpha, p.dt);
+        let c2 = p.dt / den;
         let d = &mut self.discs;
         d.integ.clear();
         for k in 0..d.kin.len() {
@@ -398,7 +502,7 @@ impl World {
     pub fn check_overlaps(&self) -> Result<(), DemError> {
         let limit = self.health.max_overlap;
         let kin = &self.discs.kin;
-        let ratio = |c: &crate::engine::neighbor::PairConst| {
+        let ratio = |c: &PairConst| {
             let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
             let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
             (a.r + b.r - (dx * dx + dy * dy).sqrt()) / a.r.min(b.r)
@@ -491,9 +595,47 @@ impl World {
         self.disp_bound += moved;
     }
 
+    /// Give the prescribed discs `discs` the velocity field v_i = l_ij (x_j − c_j) about
+    /// `centre` (the boundary control (4.20)). With `respond`, each disc also responds to its
+    /// own resultant force of the last cycle for this one step, by the update (4.14):
+    /// v += F Δt/(m(1+αΔt/2)), ω ← ω(1−αΔt/2)/(1+αΔt/2) + M Δt/(I(1+αΔt/2)); without, it
+    /// does not spin. The next [`World::step`] moves them with exactly this velocity, which is
+    /// also the one the contact law sees (the world computes forces and integrates in one
+    /// pass, so last cycle's force is the only one at hand; the one-cycle lag is stable at the
+    /// mobility k Δt²/m ≤ 4 frac²). The discs must be [`Motion::Prescribed`].
+    pub fn drive(&mut self, discs: &[usize], l: [[f64; 2]; 2], centre: [f64; 2], respond: bool) {
+        let (dt, alpha) = (self.params.dt, self.params.alpha);
+        let (c1, den) = damping_factors(alpha, dt);
+        for &k in discs {
+            let (vx, vy, spin) = if respond {
+                // Δt/(m(1+αΔt/2)) rounds differently from the free discs' (Δt/(1+αΔt/2))/m in
+                // `refresh`; it is kept as it is because results are compared bit for bit.
+                let t = &self.types[self.discs.ty[k] as usize];
+                let f = self.discs.force[k];
+                let (am, ai) = (dt / (t.mass() * den), dt / (t.inertia() * den));
+                (f[0] * am, f[1] * am, self.discs.kin[k].w * c1 + f[2] * ai)
+            } else {
+                (0.0, 0.0, 0.0)
+            };
+            let d = &mut self.discs.kin[k];
+            let (dx, dy) = (d.x - centre[0], d.y - centre[1]);
+            d.vx = l[0][0] * dx + l[0][1] * dy + vx;
+            d.vy = l[1][0] * dx + l[1][1] * dy + vy;
+            d.w = spin;
+        }
+    }
+
     fn max_radius(&self) -> f64 {
         self.types.iter().map(|t| t.radius).fold(0.0, f64::max)
     }
+}
+
+/// The factors of the damped central-difference update (4.14) for global damping α and step
+/// Δt: c1 = (1 − αΔt/2)/(1 + αΔt/2), which multiplies the old velocity, and 1 + αΔt/2, which
+/// divides the force term.
+fn damping_factors(alpha: f64, dt: f64) -> (f64, f64) {
+    let a = 0.5 * alpha * dt;
+    ((1.0 - a) / (1.0 + a), 1.0 + a)
 }
 
 fn stale_after_load() -> bool {

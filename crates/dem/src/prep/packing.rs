@@ -111,16 +111,13 @@ fn sort_spatially(w: &mut World) {
     };
     let mut perm: Vec<usize> = (0..w.discs.len()).collect();
     perm.sort_by_key(|&k| key(w.discs.kin[k].x, w.discs.kin[k].y));
-    let d = w.discs.clone();
+    let d = &w.discs;
     let mut out = crate::engine::discs::Discs::default();
     for &k in &perm {
         let n = out.push(d.kin[k].x, d.kin[k].y, d.ty[k], &w.types);
         out.kin[n] = d.kin[k];
     }
-    w.discs = out;
-    w.pairs = Default::default();
-    w.invalidate();
-    w.invalidate_neighbors();
+    w.set_discs(out);
 }
 
 /// A dense frictionless-compacted periodic packing at σn, then given the spec's friction and
@@ -133,18 +130,13 @@ pub fn dense_periodic(spec: &PackingSpec) -> Result<World, DemError> {
     // Global damping for compaction, as a fraction of the smallest disc's contact frequency
     // √(k/m) = 2/Δt_crit: light enough that the packing rearranges quickly (a heavily
     // damped frictionless packing creeps and holds pressure only dynamically).
-    let (crit, _) = w.critical_time_step();
-    w.params.alpha = 0.01 * 2.0 / crit;
-    w.invalidate();
+    w.set_global_damping(w.damping_of_fraction(0.01));
     // Frictionless packings this close to jamming (p/kn ~ 1e-4) relax very slowly, so the
     // μ = 0 stage stops at a looser balance; friction then locks the structure quickly.
     let tol = if spec.mu > 0.0 { 2e-2 } else { 1e-3 };
     compact(&mut w, spec.sigma_n, 200_000, tol)?;
     if spec.mu > 0.0 {
-        for t in &mut w.types {
-            t.mu = spec.mu;
-        }
-        w.invalidate();
+        w.set_friction(spec.mu);
         compact(&mut w, spec.sigma_n, 200_000, 1e-3)?;
     }
     Ok(w)
@@ -201,20 +193,18 @@ pub fn tile(w: &World, nx: usize, ny: usize) -> World {
     let Domain::Periodic { lx, ly } = w.domain else { panic!("tile needs a periodic packing") };
     let mut out = w.clone();
     out.domain = Domain::Periodic { lx: lx * nx as f64, ly: ly * ny as f64 };
-    out.discs = Default::default();
+    let mut discs = crate::engine::discs::Discs::default();
     for ty in 0..ny {
         for tx in 0..nx {
             for k in 0..w.discs.len() {
                 let mut d = w.discs.kin[k];
                 d.x = d.x.rem_euclid(lx) + tx as f64 * lx;
                 d.y = d.y.rem_euclid(ly) + ty as f64 * ly;
-                let n = out.discs.push(d.x, d.y, w.discs.ty[k], &w.types);
-                out.discs.kin[n] = d;
+                let n = discs.push(d.x, d.y, w.discs.ty[k], &w.types);
+                discs.kin[n] = d;
             }
         }
     }
-    out.pairs = Default::default();
-    out.invalidate();
-    out.invalidate_neighbors();
+    out.set_discs(discs);
     out
 }

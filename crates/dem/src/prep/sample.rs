@@ -472,9 +472,7 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
         w.add_disc(pos[k][0], pos[k][1], ty[k]);
     }
     w.set_time_step_fraction(spec.time_step_fraction)?;
-    let (crit, _) = w.critical_time_step();
-    w.params.alpha = spec.damping * 2.0 / crit;
-    w.invalidate();
+    w.set_global_damping(w.damping_of_fraction(spec.damping));
     let mut app = Apparatus::new(&mut w);
     let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
     app.refresh(&mut w);
