@@ -5,10 +5,14 @@
 use std::time::Instant;
 
 use disco_dem::apparatus::control::BoundaryMotion;
-use disco_dem::prep::sample::{SampleSpec, prepare};
-use disco_dem::apparatus::stage::{Loading, pure_shear, suggested_gain};
+use disco_dem::apparatus::servo::suggested_gain;
 use disco_dem::apparatus::test::{Event, TestRun};
+use disco_dem::prep::sample::{SampleSpec, prepare};
 use disco_dem::prep::sizes;
+
+#[path = "../tests/common/load_paths.rs"]
+mod load_paths;
+use load_paths::{Loading, pure_shear};
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();

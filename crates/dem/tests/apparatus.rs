@@ -19,6 +19,12 @@ use disco_dem::apparatus::test::{Event, TestRun};
 use disco_dem::*;
 use disco_dem::{apparatus::*, prep::*};
 
+#[path = "common/load_paths.rs"]
+mod load_paths;
+use load_paths::*;
+
+use disco_dem::apparatus::servo::suggested_gain;
+
 const SIGMA_N: f64 = -2.0e6;
 
 fn spec(n: usize, mu: f64, seed: u64) -> SampleSpec {
@@ -559,47 +565,59 @@ fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
 #[test]
 fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
     let w = &shared().world;
-    let mut l = loading(w, 0);
-    // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at once.
-    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Stop });
+    let mut l = loading(w, 100);
+    // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at the third
+    // extract.
+    let rule = DynamicRule { ratio: 1e-3, extracts: 3 };
+    l.dynamic = Some(OnDynamic::Stop);
     let rate = 1e-6 / w.params().dt;
     let s = shared().clone();
-    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let mut run =
+        TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
     let r = run.run_to_end(|_| {}).unwrap();
     assert_eq!(r, test::FinishReason::Dynamic { stage: 0 });
     assert!(run.stage_cycles < 1000, "stopped early: {}", run.stage_cycles);
     assert_eq!(run.advance(10).unwrap(), Event::Finished(r), "finished stays finished");
-    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Fail });
+    l.dynamic = Some(OnDynamic::Fail);
     let s = shared().clone();
-    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let mut run =
+        TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
     let e = run.run_to_end(|_| {}).unwrap_err();
     assert!(matches!(e, test::TestError::Dynamic { .. }) && e.to_string().contains("became dynamic"), "{e}");
 }
 
+/// The count of dynamic extracts is the sample's: a stage that does not act on it still
+/// counts, and the next stage stops as soon as the run reaches the rule's length.
 #[test]
-fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
+fn the_became_dynamic_count_runs_across_stages() {
     let w = &shared().world;
-    let l = loading(w, 1000);
+    let mut l = loading(w, 100);
     let rate = 1e-6 / w.params().dt;
-    let steady = |tol: f64| {
-        let mut st = pure_shear(SIGMA_N, rate, 0.008, &l);
-        st.until.push(EndCondition::SteadyState(SteadyRule {
-            window: 3,
-            gamma_tol: tol,
-            void_tol: tol,
-            a_tol: tol,
-            sin_phi_tol: tol,
-        }));
-        st
-    };
-    // Any window is flat within 10: the stage ends at its third extract, by rule 1.
-    let (m, ends) = run_stages(vec![steady(10.0)]);
-    assert_eq!(ends, vec![(0, test::EndReason::Condition(1))]);
-    assert_eq!(m.len(), 3);
-    // No real window is flat within 1e-12: the strain limit ends the stage.
-    let (m, ends) = run_stages(vec![steady(1e-12)]);
-    assert_eq!(ends, vec![(0, test::EndReason::Condition(0))]);
-    assert!(m.last().unwrap().strain_inv.eps_t >= 0.008);
+    let mut first = pure_shear(SIGMA_N, rate, 0.05, &l);
+    first.until = vec![EndCondition::Cycles(200)];
+    l.dynamic = Some(OnDynamic::Stop);
+    let second = pure_shear(SIGMA_N, rate, 0.05, &l);
+    let s = shared().clone();
+    let rule = DynamicRule { ratio: 1e-3, extracts: 3 };
+    let mut run = TestRun::new(s.world, s.apparatus, vec![first, second], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
+    let mut ends = Vec::new();
+    let r = run
+        .run_to_end(|e| {
+            if let Event::StageDone { stage, reason } = e {
+                ends.push((*stage, *reason));
+            }
+        })
+        .unwrap();
+    // Extracts at 100 and 200 cycles of stage 0 (which carries on), then the first of stage 1.
+    assert_eq!(r, test::FinishReason::Dynamic { stage: 1 });
+    assert_eq!(ends[0], (0, test::EndReason::Condition(0)));
+    assert!(matches!(ends[1], (1, test::EndReason::Dynamic { ratio }) if ratio > 1e-3), "{ends:?}");
+    assert_eq!(run.stage_cycles, 100);
+    assert!(DynamicRule::default().ratio == 1.0 && DynamicRule::default().extracts == 3);
+    assert!(TestRun::new(shared().world.clone(), shared().apparatus.clone(), vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![])
+        .unwrap()
+        .with_dynamic_rule(DynamicRule { ratio: 1.0, extracts: 0 })
+        .is_err());
 }
 
 #[test]

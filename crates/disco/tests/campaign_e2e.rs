@@ -219,3 +219,39 @@ fn a_killed_daemon_leaves_the_job_to_the_next_daemon_which_matches_an_uninterrup
     assert_eq!(extracts(&a, &job), extracts(&b, &job), "bit-identical to the uninterrupted run");
     assert!(integrity_ok(&b));
 }
+
+/// A sample pulled apart loses its contacts: it becomes dynamic. The first stage does not stop
+/// on it (`stop_if_dynamic = false`) but its extracts count, so the second stage stops at its
+/// first extract; the job is done, with its data, and the stage says why.
+#[test]
+fn a_job_whose_sample_becomes_dynamic_stops_with_its_data_and_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let apart = r#"[load_paths.apart]
+stages = [
+  { name = "pull apart", strain_rate = { e11 = 1.0e-4, e22 = 1.0e-4 }, end = { cycles = 500 }, extract_every = 100, stop_if_dynamic = false },
+  { name = "and stop", strain_rate = { e11 = 1.0e-4, e22 = 1.0e-4 }, end = { cycles = 3000 }, extract_every = 100 },
+]"#;
+    let c = campaign(dir.path(), "apart", "0.5", apart, "");
+    let src = std::fs::read_to_string(&c).unwrap().replace("load_path = \"shear\"", "load_path = \"apart\"");
+    std::fs::write(&c, src).unwrap();
+    let db = dir.path().join("d.sqlite");
+    let out = disco(&["run", s(&c), "--db", s(&db), "--workers", "1"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (job, state) = statuses(&db).remove(0);
+    assert_eq!(state, "done");
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let stages: Vec<(i64, i64, i64, String)> = rt.block_on(async {
+        use sqlx::Connection;
+        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}?mode=ro", db.display())).await.unwrap();
+        sqlx::query_as("SELECT stage, start_cycle, end_cycle, end_reason FROM stages WHERE job = ? ORDER BY stage")
+            .bind(&job)
+            .fetch_all(&mut c)
+            .await
+            .unwrap()
+    });
+    assert_eq!(stages.len(), 2, "{stages:?}");
+    assert_eq!(stages[0].3, "cycles");
+    assert!(stages[1].3.starts_with("dynamic (out-of-balance ratio"), "{stages:?}");
+    assert_eq!(stages[1].2 - stages[1].1, 100, "stopped at the second stage's first extract: {stages:?}");
+    assert_eq!(extracts(&db, &job).len(), 6, "its data stand");
+}

@@ -20,8 +20,8 @@ use serde::{Deserialize, Serialize};
 use disco_dem::apparatus::measure::{Measurement, contact_vectors};
 use disco_dem::apparatus::control::BoundaryMotion;
 use disco_dem::prep::sample::{self, Sample};
-use disco_dem::apparatus::servo::{Component, Servo};
-use disco_dem::apparatus::stage::{EndCondition, Relax, Stage, suggested_gain};
+use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
+use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
 use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
@@ -43,13 +43,6 @@ const DENSITY: f64 = 1.0;
 const LOADING_DAMPING: f64 = 0.03;
 /// Servo integral time, cycles.
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
-/// "Became dynamic" (METHOD §4: DISC stopped such tests): at [`DYNAMIC_EXTRACTS`] extracts in a
-/// row, the largest out-of-balance force of an interior disc exceeds the largest contact
-/// force. Judged at extracts, not every control update, so a stage's starting transient does
-/// not count; measured on campaigns/pure-shear.toml the ratio runs 0.08–0.88 while shearing
-/// quasi-statically with responsive boundary discs (0.03–0.05 after relaxation).
-const DYNAMIC_RATIO: f64 = 1.0;
-const DYNAMIC_EXTRACTS: u32 = 3;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
 
@@ -82,8 +75,6 @@ struct State {
     stage_start: u64,
     /// Best estimate of the job's total cycles.
     cycles_total: u64,
-    /// Consecutive extracts above the dynamic ratio.
-    dynamic_run: u32,
 }
 
 /// Runs jobs with the disco DEM engine.
@@ -222,7 +213,9 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
         relax: (st.relax || job.extract.relax).then(Relax::default),
         mu: st.mu,
         damping: Some(LOADING_DAMPING),
-        dynamic: None,
+        // Whether the sample became dynamic is judged by the test (dem's DynamicRule, at
+        // extracts, counted across stages); the stage says whether that stops the test.
+        dynamic: st.stop_if_dynamic.then_some(OnDynamic::Stop),
     }
 }
 
@@ -261,7 +254,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
-    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total, dynamic_run: 0 })
+    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
 }
 
 fn opt(x: f64) -> Option<f64> {
@@ -365,13 +358,13 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
             Some(EndCondition::Cycles(_)) => "cycles".into(),
             Some(EndCondition::DeviatoricStrain(_)) => "eps_t".into(),
             Some(EndCondition::StageDeviatoricStrain(_)) => "d_eps_t".into(),
-            Some(EndCondition::SteadyState(_)) | Some(EndCondition::External) => "steady_state".into(),
+            Some(EndCondition::External) => "steady_state".into(),
             Some(EndCondition::StressReached { .. }) | Some(EndCondition::Equilibrium { .. }) => "servo_reached".into(),
             Some(other) => format!("{other:?}"),
             None => "condition".into(),
         },
         EndReason::CycleLimit => "max_cycles".into(),
-        EndReason::Dynamic => "dynamic".into(),
+        EndReason::Dynamic { ratio } => format!("dynamic (out-of-balance ratio {ratio:.3})"),
     }
 }
 
@@ -417,7 +410,8 @@ impl Executor for PhysicsExecutor {
                     let (e, h) = extract_row(&st.run, &m, bins);
                     st.extracts.push(e.clone());
                     sink.extract(e, h);
-                    // Steady state (the summary's rule over this stage's extracts so far).
+                    // Steady state (the summary's rule over this stage's extracts so far), unless
+                    // the test ended the stage at this extract itself.
                     let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
                     if let Some(k) = external
                         && st.run.stage == m.stage
@@ -425,22 +419,12 @@ impl Executor for PhysicsExecutor {
                     {
                         st.run.end_stage_external(k).map_err(fatal)?;
                     }
-                    let stops = job.stages.get(m.stage).is_some_and(|s| s.stop_if_dynamic);
-                    st.dynamic_run = if m.balance.ratio > DYNAMIC_RATIO { st.dynamic_run + 1 } else { 0 };
-                    if stops && st.dynamic_run >= DYNAMIC_EXTRACTS {
-                        tracing::warn!(cycle = m.cycle, ratio = m.balance.ratio, "test stopped: the sample became dynamic");
-                        sink.stage(StageEvent {
-                            index: m.stage as u32,
-                            name: stage_name(&st.run, m.stage),
-                            start_cycle: st.stage_start,
-                            end_cycle: Some(m.cycle),
-                            end_reason: Some(format!("dynamic (out-of-balance ratio {:.3})", m.balance.ratio)),
-                        });
-                        break;
-                    }
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    if let EndReason::Dynamic { ratio } = reason {
+                        tracing::warn!(cycle = now, ratio, "test stopped: the sample became dynamic");
+                    }
                     tracing::info!(stage, cycles = now - st.stage_start, wall_s = t0.elapsed().as_secs_f64(), "stage done");
                     sink.stage(StageEvent {
                         index: stage as u32,
@@ -450,7 +434,7 @@ impl Executor for PhysicsExecutor {
                         end_reason: Some(reason_text(&st.run, stage, reason)),
                     });
                     st.stage_start = now;
-                    if stage + 1 < st.run.stages.len() && reason != EndReason::Dynamic {
+                    if stage + 1 < st.run.stages.len() && !matches!(reason, EndReason::Dynamic { .. }) {
                         sink.stage(StageEvent {
                             index: stage as u32 + 1,
                             name: stage_name(&st.run, stage + 1),

@@ -1,4 +1,4 @@
-//! The flexible boundary of a near-circular sample (METHOD §3): the boundary discs are the discs
+//! The flexible boundary of a near-circular sample (docs/method.md §3): the boundary discs are the discs
 //! whose centres are the vertices of the convex hull of all disc centres; the sample area V is
 //! the area of that polygon.
 //!

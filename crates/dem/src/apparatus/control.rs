@@ -1,4 +1,4 @@
-//! One boundary-control model (METHOD §3) and the apparatus that applies it.
+//! One boundary-control model (docs/method.md §3) and the apparatus that applies it.
 //!
 //! Every cycle each boundary disc at x gets the velocity v_i = ε̇_ij (x_j − x_c,j)   (4.20)
 //! about the polygon centroid x_c, where the applied strain rate is
@@ -62,7 +62,7 @@ pub struct Control {
     pub servos: Vec<Servo>,
     /// Servo gain g (1/time): the largest servo strain rate, reached at 100% stress error.
     pub gain: f64,
-    /// Integral time of the servo in cycles (0: proportional only, the formula of METHOD §3).
+    /// Integral time of the servo in cycles (0: proportional only, the formula of docs/method.md §3, cf. (4.21)).
     /// With responsive boundary discs a proportional servo holds its stress with a steady
     /// error (each boundary disc yields by F Δt²/m per cycle, which the servo must undo), so
     /// the stage helpers add integral action: ε̇ = g (e + (1/T) Σ e Δn), clipped to ±g.

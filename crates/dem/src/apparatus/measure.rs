@@ -1,4 +1,4 @@
-//! Measurements of a flexible-boundary sample (METHOD §4).
+//! Measurements of a flexible-boundary sample (docs/method.md §4).
 //!
 //! Conventions: stresses and strains are tension positive (a compressive confining stress is
 //! negative, compaction gives negative volumetric strain). Forces are per unit thickness,
@@ -421,7 +421,7 @@ pub fn sub_assembly(w: &World, c: &Circle) -> SubMeasurement {
     }
 }
 
-/// Quasi-static indicators (METHOD §4): the largest out-of-balance force on a free disc over
+/// Quasi-static indicators (docs/method.md §4): the largest out-of-balance force on a free disc over
 /// the largest contact force, and the largest disc speed; and, as PFC reports it, the mean
 /// out-of-balance force over the mean contact force.
 ///

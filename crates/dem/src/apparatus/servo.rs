@@ -1,4 +1,4 @@
-//! The stress servo of the boundary control (METHOD §3, cf. (4.21)).
+//! The stress servo of the boundary control (docs/method.md §3, cf. (4.21)).
 //!
 //! For each controlled stress component the servo asks for the strain rate
 //!
@@ -100,6 +100,15 @@ pub fn servo_rate(gain: f64, target: f64, measured: f64, norm: f64) -> f64 {
         return 0.0;
     }
     (gain * (target - measured) / norm).clamp(-gain, gain)
+}
+
+/// A servo gain for holding a stress of magnitude `sigma` on discs of stiffness `kn_r` at
+/// time step `dt`: g Δt = 0.05 |σ| / (kn·r), i.e. 2.7e-6 strain per cycle at 100% error for
+/// the thesis's values. Measured with responsive boundary discs, integral time 1000 cycles
+/// and α = 0.03·2/Δt_crit: σn stays within 0.6% of −2.0e6 at every extract of a pure-shear
+/// test to εt = 10% at ε̇t Δt = 5e-7 (400 and 1000 discs), without oscillation.
+pub fn suggested_gain(sigma: f64, kn_r: f64, dt: f64) -> f64 {
+    0.05 * sigma.abs() / kn_r / dt
 }
 
 #[cfg(test)]

@@ -9,7 +9,8 @@
 //!
 //! Stage cadence: the apparatus updates its control (hull, strain increment, stress, servo
 //! rate) every `apparatus.update_every` cycles of a stage; end conditions are checked then
-//! (steady state at extracts). Stresses tension positive; rates per unit time.
+//! (compaction, and whether the sample became dynamic, at extracts: [`DynamicRule`] is judged
+//! here and nowhere else). Stresses tension positive; rates per unit time.
 
 use std::collections::VecDeque;
 
@@ -19,7 +20,7 @@ use thiserror::Error;
 use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
 use crate::apparatus::control::{ActiveControl, Apparatus};
 use crate::engine::health::DemError;
-use crate::apparatus::stage::{EndCondition, OnDynamic, Stage};
+use crate::apparatus::stage::{DynamicRule, EndCondition, OnDynamic, Stage};
 use crate::engine::world::World;
 
 #[derive(Debug, Clone, Error, PartialEq)]
@@ -27,9 +28,9 @@ pub enum TestError {
     #[error(transparent)]
     Dem(#[from] DemError),
     #[error(
-        "cycle {cycle}, stage {stage}: the sample became dynamic (out-of-balance ratio {ratio:.3e} above {limit:.3e})"
+        "cycle {cycle}, stage {stage}: the sample became dynamic (out-of-balance ratio {ratio:.3e} above {limit:.3e} at {extracts} extracts in a row)"
     )]
-    Dynamic { cycle: u64, stage: usize, ratio: f64, limit: f64 },
+    Dynamic { cycle: u64, stage: usize, ratio: f64, limit: f64, extracts: u32 },
 }
 
 /// Why a stage ended.
@@ -39,8 +40,9 @@ pub enum EndReason {
     Condition(usize),
     /// The stage's `max_cycles` ran out first.
     CycleLimit,
-    /// The sample became dynamic (with [`OnDynamic::Stop`]).
-    Dynamic,
+    /// The sample became dynamic (with [`OnDynamic::Stop`]); `ratio` is the out-of-balance
+    /// ratio at the extract that decided it.
+    Dynamic { ratio: f64 },
 }
 
 /// Why the test finished.
@@ -71,15 +73,6 @@ enum Phase {
     Relaxing { cycles: u64, end: Option<EndReason> },
 }
 
-/// Per-extract quantities kept for the steady-state rule.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-struct Summary {
-    gamma: f64,
-    void_ratio: f64,
-    a: f64,
-    sin_phi: f64,
-}
-
 /// A running test.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TestRun {
@@ -96,7 +89,12 @@ pub struct TestRun {
     stage_strain0: Tensor,
     phase: Phase,
     pending: VecDeque<Event>,
-    history: Vec<Summary>,
+    /// Void ratio at each extract of the current stage (for [`EndCondition::Compacted`]).
+    void_ratios: Vec<f64>,
+    /// When the sample counts as dynamic.
+    dynamic: DynamicRule,
+    /// Extracts in a row, up to now, at which the out-of-balance ratio exceeded the rule's.
+    dynamic_run: u32,
     /// Global damping α outside relaxation.
     base_alpha: f64,
     finished: Option<FinishReason>,
@@ -136,11 +134,25 @@ impl TestRun {
             stage_strain0: [[0.0; 2]; 2],
             phase: Phase::Running,
             pending: VecDeque::new(),
-            history: Vec::new(),
+            void_ratios: Vec::new(),
+            dynamic: DynamicRule::default(),
+            dynamic_run: 0,
             base_alpha,
             finished: None,
             ready: true,
         })
+    }
+
+    /// Use `rule` instead of [`DynamicRule::default`] to judge whether the sample became
+    /// dynamic (what each stage then does is its [`Stage::dynamic`]).
+    pub fn with_dynamic_rule(mut self, rule: DynamicRule) -> Result<Self, DemError> {
+        if rule.ratio.is_nan() || rule.ratio <= 0.0 || rule.extracts == 0 {
+            return Err(DemError::InvalidSetting(format!(
+                "the became-dynamic rule needs a ratio > 0 and at least one extract, got {rule:?}"
+            )));
+        }
+        self.dynamic = rule;
+        Ok(self)
     }
 
     /// The test has finished.
@@ -181,7 +193,7 @@ impl TestRun {
         self.active = Some(a);
         self.stage_cycles = 0;
         self.stage_strain0 = self.apparatus.gauge.eps;
-        self.history.clear();
+        self.void_ratios.clear();
     }
 
     /// Run at most `max_cycles` cycles, returning at the first event.
@@ -241,25 +253,7 @@ impl TestRun {
             let stress = self.apparatus.stress;
             active.integrate(&stress, sc, every);
             self.apparatus.rate = active.rate(&stress, sc);
-            if let Some(rule) = st.dynamic {
-                let b = balance(&self.world, &self.apparatus.boundary);
-                if b.ratio > rule.ratio {
-                    match rule.action {
-                        OnDynamic::Fail => {
-                            return Err(TestError::Dynamic {
-                                cycle: self.world.cycle,
-                                stage: self.stage,
-                                ratio: b.ratio,
-                                limit: rule.ratio,
-                            });
-                        }
-                        OnDynamic::Stop => end = Some(EndReason::Dynamic),
-                    }
-                }
-            }
-            if end.is_none() {
-                end = self.check_end(sc).map(EndReason::Condition);
-            }
+            end = self.check_end(sc).map(EndReason::Condition);
         } else if let Some(k) = st.until.iter().position(|u| matches!(u, EndCondition::Cycles(n) if sc >= *n)) {
             end = Some(EndReason::Condition(k));
         }
@@ -268,7 +262,7 @@ impl TestRun {
         }
         let extract_due = st.extract_every > 0 && sc.is_multiple_of(st.extract_every);
         if end.is_some() || extract_due {
-            self.request_extract(end);
+            self.request_extract(end)?;
         }
         Ok(())
     }
@@ -295,18 +289,19 @@ impl TestRun {
                     && active.final_error(stress) < tol
                     && balance(&self.world, &self.apparatus.boundary).ratio < unbalanced
             }
-            EndCondition::SteadyState(_) | EndCondition::Compacted { .. } | EndCondition::External => false,
+            EndCondition::Compacted { .. } | EndCondition::External => false,
         })
     }
 
-    fn request_extract(&mut self, end: Option<EndReason>) {
+    fn request_extract(&mut self, end: Option<EndReason>) -> Result<(), TestError> {
         if self.stages[self.stage].relax.is_some() {
             self.apparatus.set_frozen(&mut self.world, true);
             let f = self.stages[self.stage].relax.map_or(1.0, |r| r.damping_factor);
             self.world.set_global_damping(self.base_alpha * f);
             self.phase = Phase::Relaxing { cycles: 0, end };
+            Ok(())
         } else {
-            self.extract(end);
+            self.extract(end)
         }
     }
 
@@ -325,44 +320,45 @@ impl TestRun {
             self.world.set_global_damping(self.base_alpha);
             self.apparatus.set_frozen(&mut self.world, false);
             self.phase = Phase::Running;
-            self.extract(end);
+            self.extract(end)
         } else {
             self.phase = Phase::Relaxing { cycles, end };
+            Ok(())
         }
-        Ok(())
     }
 
-    fn extract(&mut self, mut end: Option<EndReason>) {
+    /// Take an extract, judge the conditions decided at extracts (became dynamic, which
+    /// overrides any other end; compaction), and end the stage if one is met.
+    fn extract(&mut self, mut end: Option<EndReason>) -> Result<(), TestError> {
         let m = self.measure_now();
         let st = &self.stages[self.stage];
-        let sin_phi = if m.stress_inv.sigma_n != 0.0 { m.stress_inv.sigma_t / m.stress_inv.sigma_n.abs() } else { 0.0 };
-        self.history.push(Summary { gamma: m.packing.gamma, void_ratio: m.packing.void_ratio, a: m.a, sin_phi });
+        let ratio = m.balance.ratio;
+        self.dynamic_run = if ratio > self.dynamic.ratio { self.dynamic_run + 1 } else { 0 };
+        if self.dynamic_run >= self.dynamic.extracts {
+            match st.dynamic {
+                Some(OnDynamic::Stop) => end = Some(EndReason::Dynamic { ratio }),
+                Some(OnDynamic::Fail) => {
+                    return Err(TestError::Dynamic {
+                        cycle: self.world.cycle,
+                        stage: self.stage,
+                        ratio,
+                        limit: self.dynamic.ratio,
+                        extracts: self.dynamic_run,
+                    });
+                }
+                None => {}
+            }
+        }
+        self.void_ratios.push(m.packing.void_ratio);
         if end.is_none() {
             for (k, u) in st.until.iter().enumerate() {
                 if let EndCondition::Compacted { tol, window, void_tol } = *u
-                    && self.history.len() >= window
+                    && self.void_ratios.len() >= window
                     && self.active.as_ref().is_some_and(|a| a.ramps_done(self.stage_cycles) && a.final_error(&m.stress) < tol)
                 {
-                    let w = &self.history[self.history.len() - window..];
-                    let (lo, hi) = w.iter().fold((f64::MAX, f64::MIN), |(a, b), s| (a.min(s.void_ratio), b.max(s.void_ratio)));
+                    let w = &self.void_ratios[self.void_ratios.len() - window..];
+                    let (lo, hi) = w.iter().fold((f64::MAX, f64::MIN), |(a, b), &e| (a.min(e), b.max(e)));
                     if hi - lo < void_tol {
-                        end = Some(EndReason::Condition(k));
-                        break;
-                    }
-                }
-                if let EndCondition::SteadyState(rule) = u
-                    && self.history.len() >= rule.window
-                {
-                    let w = &self.history[self.history.len() - rule.window..];
-                    let range = |f: fn(&Summary) -> f64| {
-                        let (lo, hi) = w.iter().map(f).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-                        hi - lo
-                    };
-                    if range(|s| s.gamma) < rule.gamma_tol
-                        && range(|s| s.void_ratio) < rule.void_tol
-                        && range(|s| s.a) < rule.a_tol
-                        && range(|s| s.sin_phi) < rule.sin_phi_tol
-                    {
                         end = Some(EndReason::Condition(k));
                         break;
                     }
@@ -373,6 +369,7 @@ impl TestRun {
         if let Some(reason) = end {
             self.close_stage(reason);
         }
+        Ok(())
     }
 
     /// End the current stage for `reason`: queue `StageDone` (and `Finished` after the last
@@ -380,7 +377,7 @@ impl TestRun {
     fn close_stage(&mut self, reason: EndReason) {
         self.pending.push_back(Event::StageDone { stage: self.stage, reason });
         self.active = None;
-        if reason == EndReason::Dynamic {
+        if matches!(reason, EndReason::Dynamic { .. }) {
             let r = FinishReason::Dynamic { stage: self.stage };
             self.stage = self.stages.len();
             self.finished = Some(r);

@@ -1,4 +1,4 @@
-//! Disc types: the material and size shared by many discs (METHOD §1).
+//! Disc types: the material and size shared by many discs (docs/method.md §1).
 //!
 //! Units are the thesis's dimensionless values, used consistently: lengths, forces per unit
 //! thickness, stresses = force/length. A disc's mass is per unit thickness, m = ρπr².

@@ -1,4 +1,4 @@
-//! Making samples (METHOD §5), after DISC's AUTODISC:
+//! Making samples (docs/method.md §7), after DISC's AUTODISC:
 //!
 //! 1. **Placement.** Discs, in a seeded random order, are placed without overlap at a random
 //!    angle and a random *radial distance* (uniform in ρ, not in area) inside a circle, so the
@@ -44,8 +44,8 @@ use crate::apparatus::control::{Apparatus, BoundaryMotion, Control};
 use crate::engine::domain::Domain;
 use crate::engine::health::DemError;
 use crate::engine::material::DiscType;
-use crate::apparatus::servo::{Component, Servo};
-use crate::apparatus::stage::{EndCondition, Relax, Stage, suggested_gain};
+use crate::apparatus::servo::{Component, Servo, suggested_gain};
+use crate::apparatus::stage::{EndCondition, Relax, Stage};
 use crate::apparatus::test::{Event, TestError, TestRun};
 use crate::engine::world::World;
 
