@@ -45,7 +45,7 @@ pub struct PhysicalContact {
     pub b: u64,
     /// Normal from A's centre toward B's centre (need not be unit; it is normalised).
     pub normal: [f64; 2],
-    /// Length of A's contact vector (METHOD §4 uses the radius r_A).
+    /// Length of A's contact vector (the disc engine uses the radius r_A, docs/method.md §4).
     pub l_a: f64,
     /// Length of B's contact vector (r_B).
     pub l_b: f64,
@@ -109,7 +109,7 @@ impl ContactVector {
 
     /// The two contact vectors of the contact between disc A (centre `centre_a`, radius `r_a`)
     /// and disc B, with contact-vector lengths equal to the radii, as the stress average
-    /// (4.16) of METHOD §4 uses them. `f_n`, `f_t` as in [`ContactVector::pair`].
+    /// (4.16) (docs/method.md §4) uses them. `f_n`, `f_t` as in [`ContactVector::pair`].
     pub fn pair_from_discs(
         centre_a: [f64; 2],
         r_a: f64,

@@ -1,4 +1,4 @@
-//! 3D fabric of sphere contact data (thesis ch. 2 and 5.6; METHOD §7): the fabric tensor
+//! 3D fabric of sphere contact data (thesis ch. 2 and 5.6; docs/method.md §5): the fabric tensor
 //! (2.34), its invariants (2.37–2.38), the distribution E(Ω) = (1/4π)(1 + a_ij n_i n_j) with
 //! principal coefficients a1..a3 (2.42–2.44), and the axisymmetric relations (2.46–2.47).
 //!

@@ -1,4 +1,4 @@
-//! Histograms of contact vectors over orientation, 0..2π (METHOD §4; thesis: 36 intervals).
+//! Histograms of contact vectors over orientation, 0..2π (docs/method.md §5; thesis: 36 intervals).
 
 use crate::contact::ContactVector;
 use crate::error::FabricError;

@@ -109,7 +109,7 @@ mod tests {
         assert_eq!(inv.sigma_t, 1.0);
         assert!((inv.theta_sigma - PI / 2.0).abs() < 1e-15);
         assert_eq!(inv.a_sigma, 0.5);
-        // Pure shear σ12 > 0: θσ = π/4 (METHOD §6, path 1).
+        // Pure shear σ12 > 0: θσ = π/4 (docs/method.md §8, path 1).
         let inv = StressInvariants::of(&[[-2.0, 0.5], [0.5, -2.0]]);
         assert!((inv.theta_sigma - PI / 4.0).abs() < 1e-15);
     }

@@ -7,7 +7,7 @@
 //! one — that spans at least [`MIN_SPAN`] of εt and in which the least-squares trend of each
 //! of the stress ratio |σt/σn|, γ, e, a and a_n, multiplied by the window's εt span, stays
 //! under its tolerance ([`TOL_RATIO`], [`TOL_GAMMA`], [`TOL_E`], [`TOL_A`], [`TOL_A`]). These are "stopped changing under
-//! continued shear" (METHOD §4) made measurable: the drift the trend predicts across the whole
+//! continued shear" (docs/method.md §6) made measurable: the drift the trend predicts across the whole
 //! window is small against the scatter seen in 1000-disc tests. The ∞ values (φ_∞, γ_∞, e_∞,
 //! a_∞, a_n,∞, a_t,∞) are the window's means; the window's εt and cycle bounds are stored with
 //! them. No qualifying window: the ∞ values are null (the test did not reach steady state).
