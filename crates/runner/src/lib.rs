@@ -34,4 +34,5 @@ pub use execute::PhysicsExecutor;
 pub use executor::{Executor, JobError, JobSink};
 pub use results::{Extract, Histogram, JobSummary, StageEvent};
 pub use spec::{EndSpec, ExtractSpec, Fidelity, JobSpec, MaterialSpec, SampleSpec, ServoSpec, StageSpec, StrainRate};
+pub use queue::JobStatus;
 pub use store::Store;

@@ -1,6 +1,6 @@
 //! The contact law, whole: its per-pair constants and the mixing rules that make them from
-//! the two discs' types ([`PairConst::mix`]), its scene-wide constants ([`LawParams`]), the
-//! kernel ([`pair_force`], one for every scene) and what it returns ([`PairForce`]). The law
+//! the two discs' types (`PairConst::mix`), its scene-wide constants (`LawParams`), the
+//! kernel (`pair_force`, one for every scene) and what it returns ([`PairForce`]). The law
 //! is Cundall and Strack's linear spring–slider with optional viscous dashpots, (4.4)–(4.7).
 //! A different law is a file with the same four items; the neighbour list and the world call
 //! only these.
