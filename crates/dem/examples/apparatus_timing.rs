@@ -4,11 +4,15 @@
 //! distribution name, scaled to `discs`).
 use std::time::Instant;
 
-use disco_dem::control::BoundaryMotion;
-use disco_dem::sample::{SampleSpec, prepare};
-use disco_dem::stage::{Loading, pure_shear, suggested_gain};
-use disco_dem::test::{Event, TestRun};
-use disco_dem::sizes;
+use disco_dem::apparatus::control::BoundaryMotion;
+use disco_dem::apparatus::servo::suggested_gain;
+use disco_dem::apparatus::test::{Event, TestRun};
+use disco_dem::prep::sample::{SampleSpec, prepare};
+use disco_dem::prep::sizes;
+
+#[path = "../tests/common/load_paths.rs"]
+mod load_paths;
+use load_paths::{Loading, pure_shear};
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -37,7 +41,7 @@ fn main() {
         r.stage_cycles,
         r.stage_ends
     );
-    let dt = s.world.params.dt;
+    let dt = s.world.params().dt;
     let l = Loading {
         gain: suggested_gain(-2.0e6, kn_r, dt),
         integral_cycles: 1000,
@@ -47,7 +51,7 @@ fn main() {
         max_cycles: 2_000_000,
         // DISCO_RELAX=1: relax (frozen boundary, 10× damping, to a 5% out-of-balance ratio or
         // 2000 cycles) before every extract, as DISC could.
-        relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::stage::Relax::default()),
+        relax: std::env::var_os("DISCO_RELAX").map(|_| disco_dem::apparatus::stage::Relax::default()),
         dynamic: None,
         // DISCO_DAMPING: global damping α as a fraction of 2/Δt_crit (default 0.03, the
         // executor's).
@@ -58,7 +62,7 @@ fn main() {
     let rate = env("DISCO_RATE").unwrap_or(5e-7) / dt;
     let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(-2.0e6, rate, eps_t, &l)], vec![]).expect("test");
     let t = Instant::now();
-    let c0 = run.world.cycle;
+    let c0 = run.world.cycle();
     let mut worst: f64 = 0.0;
     run.run_to_end(|e| {
         if let Event::Extract(m) = e {
@@ -80,7 +84,7 @@ fn main() {
         }
     })
     .expect("pure shear");
-    let cycles = run.world.cycle - c0;
+    let cycles = run.world.cycle() - c0;
     let wall = t.elapsed().as_secs_f64();
     println!(
         "pure shear to εt {eps_t}: {cycles} cycles in {wall:.2}s ({:.3e} disc-cycles/s), worst σn error {:.3}%",

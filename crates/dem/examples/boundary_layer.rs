@@ -10,9 +10,9 @@
 //!
 //! `cargo run --release -p disco-dem --example boundary_layer -- 200 400 1000 2000 4000`
 
-use disco_dem::apparatus_measure::{Circle, Tensor, sub_assembly};
-use disco_dem::sample::{SampleSpec, prepare};
-use disco_dem::sizes;
+use disco_dem::apparatus::measure::{Circle, Tensor, sub_assembly};
+use disco_dem::prep::sample::{SampleSpec, prepare};
+use disco_dem::prep::sizes;
 
 fn mean_normal(t: &Tensor) -> f64 {
     0.5 * (t[0][0] + t[1][1])
@@ -36,8 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let fl = c.force.fx * c.n[0] + c.force.fy * c.n[1];
             match (bi, bj) {
                 (true, true) => own_bb += 0.5 * fl * c.dist / v,
-                (true, false) => own_ib += 0.5 * fl * w.discs.kin[c.i].r / v,
-                (false, true) => own_ib += 0.5 * fl * w.discs.kin[c.j].r / v,
+                (true, false) => own_ib += 0.5 * fl * w.discs().kin[c.i].r / v,
+                (false, true) => own_ib += 0.5 * fl * w.discs().kin[c.j].r / v,
                 _ => {}
             }
         }

@@ -10,13 +10,20 @@ use std::f64::consts::FRAC_PI_4;
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use disco_dem::apparatus_measure::*;
-use disco_dem::boundary::convex_hull;
-use disco_dem::control::{BoundaryMotion, Control};
-use disco_dem::sample::{Sample, SampleSpec, prepare};
-use disco_dem::stage::*;
-use disco_dem::test::{Event, TestRun};
+use disco_dem::apparatus::measure::*;
+use disco_dem::apparatus::boundary::convex_hull;
+use disco_dem::apparatus::control::{BoundaryMotion, Control};
+use disco_dem::prep::sample::{Sample, SampleSpec, prepare};
+use disco_dem::apparatus::stage::*;
+use disco_dem::apparatus::test::{Event, TestRun};
 use disco_dem::*;
+use disco_dem::{apparatus::*, prep::*};
+
+#[path = "common/load_paths.rs"]
+mod load_paths;
+use load_paths::*;
+
+use disco_dem::apparatus::servo::suggested_gain;
 
 const SIGMA_N: f64 = -2.0e6;
 
@@ -29,21 +36,21 @@ fn spec(n: usize, mu: f64, seed: u64) -> SampleSpec {
 fn cached_prepare(spec: &SampleSpec) -> Sample {
     use std::hash::{DefaultHasher, Hash, Hasher};
     const SOURCES: &[&str] = &[
-        include_str!("../src/apparatus_measure.rs"),
-        include_str!("../src/boundary.rs"),
-        include_str!("../src/contact.rs"),
-        include_str!("../src/control.rs"),
-        include_str!("../src/discs.rs"),
-        include_str!("../src/domain.rs"),
-        include_str!("../src/health.rs"),
-        include_str!("../src/material.rs"),
-        include_str!("../src/neighbor.rs"),
-        include_str!("../src/sample.rs"),
-        include_str!("../src/servo.rs"),
-        include_str!("../src/sizes.rs"),
-        include_str!("../src/stage.rs"),
-        include_str!("../src/test.rs"),
-        include_str!("../src/world.rs"),
+        include_str!("../src/apparatus/measure.rs"),
+        include_str!("../src/apparatus/boundary.rs"),
+        include_str!("../src/engine/contact.rs"),
+        include_str!("../src/apparatus/control.rs"),
+        include_str!("../src/engine/discs.rs"),
+        include_str!("../src/engine/domain.rs"),
+        include_str!("../src/engine/health.rs"),
+        include_str!("../src/engine/material.rs"),
+        include_str!("../src/engine/neighbor.rs"),
+        include_str!("../src/prep/sample.rs"),
+        include_str!("../src/apparatus/servo.rs"),
+        include_str!("../src/prep/sizes.rs"),
+        include_str!("../src/apparatus/stage.rs"),
+        include_str!("../src/apparatus/test.rs"),
+        include_str!("../src/engine/world.rs"),
     ];
     let mut h = DefaultHasher::new();
     SOURCES.hash(&mut h);
@@ -84,7 +91,7 @@ fn shared() -> &'static Sample {
 
 fn loading(w: &World, extract_every: u64) -> Loading {
     Loading {
-        gain: suggested_gain(SIGMA_N, 3.75e10, w.params.dt),
+        gain: suggested_gain(SIGMA_N, 3.75e10, w.params().dt),
         integral_cycles: 1000,
         motion: BoundaryMotion::Responsive,
         extract_every,
@@ -143,12 +150,12 @@ fn shear_to_3_percent(s: &Sample) -> (Vec<Measurement>, TestRun) {
     {
         let s = s.clone();
         let l = loading(&s.world, 4000);
-        let rate = 5e-7 / s.world.params.dt;
+        let rate = 5e-7 / s.world.params().dt;
         let stages = vec![pure_shear(SIGMA_N, rate, 0.03, &l)];
         let mut run = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
         let t = Instant::now();
         let m = run_all(&mut run);
-        eprintln!("pure shear to 3%: {} cycles in {:.2}s", run.world.cycle, t.elapsed().as_secs_f64());
+        eprintln!("pure shear to 3%: {} cycles in {:.2}s", run.world.cycle(), t.elapsed().as_secs_f64());
         for x in &m {
             eprintln!(
                 "  εt {:.4} σn {:.5e} σt {:.4e} θσ {:.4} ratio {:.2e}",
@@ -160,7 +167,7 @@ fn shear_to_3_percent(s: &Sample) -> (Vec<Measurement>, TestRun) {
 }
 
 fn centres(w: &World) -> Vec<[f64; 2]> {
-    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
+    w.discs().kin.iter().map(|k| [k.x, k.y]).collect()
 }
 
 fn sorted(mut v: Vec<usize>) -> Vec<usize> {
@@ -185,8 +192,8 @@ fn boundary_discs_are_the_convex_hull_of_the_centres_before_and_after_deformatio
     assert_eq!(sorted(b.vertices.clone()), sorted(convex_hull(&centres(&run.world))));
     assert_ne!(sorted(before), sorted(s.apparatus.boundary.vertices.clone()), "shear changed the boundary set");
     // Every disc is inside or on the polygon, and V is the shoelace area of the hull.
-    for k in 0..run.world.discs.len() {
-        let d = &run.world.discs.kin[k];
+    for k in 0..run.world.discs().len() {
+        let d = &run.world.discs().kin[k];
         assert!(!b.outside(&run.world, [d.x, d.y]), "disc {k} outside the boundary polygon");
     }
     assert!(b.changes > 0);
@@ -212,7 +219,7 @@ fn hull_update_is_cheap_next_to_a_cycle() {
 #[test]
 fn mode_1_strain_from_boundary_displacements_equals_the_imposed_homogeneous_strain() {
     let s = shared().clone();
-    let dt = s.world.params.dt;
+    let dt = s.world.params().dt;
     let cycles = 5000u64;
     // v_i = L_ij x_j: compression along x1, extension along x2, shear and a rigid rotation.
     let l = [[-2.0e-6 / dt, 0.3e-6 / dt], [0.7e-6 / dt, 1.0e-6 / dt]];
@@ -335,7 +342,7 @@ fn boundary_layer(s: &Sample) -> (f64, f64) {
     let d_raw = rel(&raw, &m.boundary_stress, sn);
     eprintln!(
         "{} discs ({} on the boundary): |(4.16) − (2.5)| = {:.2}% of σn over V_in = {:.4} V, {:.2}% over V (ratio {:.1e})",
-        s.world.discs.len(),
+        s.world.discs().len(),
         m.boundary_discs,
         100.0 * d,
         m.packing.volume_in / m.packing.volume,
@@ -386,7 +393,7 @@ fn the_dense_isotropic_sample_is_isotropic_and_quasi_static() {
     eprintln!("mean out-of-balance ratio {:.2e}", m.balance.mean_ratio);
     assert!(m.balance.mean_ratio > 0.0 && m.balance.mean_ratio < 0.01, "mean ratio {:.2e}", m.balance.mean_ratio);
     // Speeds: under 1e-5 of the smallest radius per cycle.
-    assert!(m.balance.max_speed * s.world.params.dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
+    assert!(m.balance.max_speed * s.world.params().dt < 1e-5 * 0.5, "vmax {}", m.balance.max_speed);
     assert!(shared().report.final_state.balance.quasi_static, "the 400-disc sample too");
     assert!((m.stress_inv.sigma_n - SIGMA_N).abs() < 0.03 * SIGMA_N.abs(), "σn {}", m.stress_inv.sigma_n);
     assert!(m.stress_inv.sigma_t < 0.03 * SIGMA_N.abs(), "isotropic: σt {}", m.stress_inv.sigma_t);
@@ -448,7 +455,7 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     let s = shared().clone();
     let mut l = loading(&s.world, 1000);
     l.relax = Some(Relax { damping_factor: 10.0, tol: 0.05, max_cycles: 300 });
-    let rate = 1e-6 / s.world.params.dt;
+    let rate = 1e-6 / s.world.params().dt;
     let stages = vec![pure_shear(SIGMA_N, rate, 0.004, &l), servo_to(SIGMA_N, SIGMA_N, 500, 0.01, 0.5, &l)];
     let mut a = TestRun::new(s.world.clone(), s.apparatus.clone(), stages.clone(), vec![]).unwrap();
     let ma = run_all(&mut a);
@@ -470,8 +477,8 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     }
     assert!(ma.len() >= 4);
     assert_eq!(ma, mb, "extracts differ");
-    assert_eq!(a.world.cycle, b.world.cycle);
-    for (x, y) in a.world.discs.kin.iter().zip(&b.world.discs.kin) {
+    assert_eq!(a.world.cycle(), b.world.cycle());
+    for (x, y) in a.world.discs().kin.iter().zip(&b.world.discs().kin) {
         assert_eq!(x, y);
     }
 }
@@ -512,7 +519,7 @@ fn run_stages(stages: Vec<Stage>) -> (Vec<Measurement>, Vec<(usize, test::EndRea
 fn unload_reload_returns_to_the_hydrostatic_state_and_shears_again() {
     let w = &shared().world;
     let l = loading(w, 2000);
-    let rate = 1e-6 / w.params.dt;
+    let rate = 1e-6 / w.params().dt;
     let stages = unload_reload(1, SIGMA_N, rate, 0.01, 0.015, 2000, &l).unwrap();
     assert_eq!(stages.len(), 3);
     let (m, ends) = run_stages(stages);
@@ -536,7 +543,7 @@ fn unload_reload_returns_to_the_hydrostatic_state_and_shears_again() {
 fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
     let w = &shared().world;
     let l = loading(w, 2000);
-    let rate = 5e-7 / w.params.dt;
+    let rate = 5e-7 / w.params().dt;
     let (m, _) = run_stages(load_path(2, SIGMA_N, rate, 0.01, &l).unwrap());
     for x in m.iter().filter(|x| x.strain_inv.eps_t > 0.003) {
         assert!((x.stress[0][0] - SIGMA_N).abs() < 0.01 * SIGMA_N.abs(), "σ11 {}", x.stress[0][0]);
@@ -558,54 +565,66 @@ fn biaxial_compression_holds_sigma_11_and_k0_servo_reaches_the_stress_ratio() {
 #[test]
 fn a_test_that_becomes_dynamic_stops_or_fails_as_asked() {
     let w = &shared().world;
-    let mut l = loading(w, 0);
-    // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at once.
-    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Stop });
-    let rate = 1e-6 / w.params.dt;
+    let mut l = loading(w, 100);
+    // Shearing keeps the out-of-balance ratio far above 1e-3, so this rule trips at the third
+    // extract.
+    let rule = DynamicRule { ratio: 1e-3, extracts: 3 };
+    l.dynamic = Some(OnDynamic::Stop);
+    let rate = 1e-6 / w.params().dt;
     let s = shared().clone();
-    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let mut run =
+        TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
     let r = run.run_to_end(|_| {}).unwrap();
     assert_eq!(r, test::FinishReason::Dynamic { stage: 0 });
     assert!(run.stage_cycles < 1000, "stopped early: {}", run.stage_cycles);
     assert_eq!(run.advance(10).unwrap(), Event::Finished(r), "finished stays finished");
-    l.dynamic = Some(DynamicRule { ratio: 1e-3, action: OnDynamic::Fail });
+    l.dynamic = Some(OnDynamic::Fail);
     let s = shared().clone();
-    let mut run = TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap();
+    let mut run =
+        TestRun::new(s.world, s.apparatus, vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
     let e = run.run_to_end(|_| {}).unwrap_err();
     assert!(matches!(e, test::TestError::Dynamic { .. }) && e.to_string().contains("became dynamic"), "{e}");
 }
 
+/// The count of dynamic extracts is the sample's: a stage that does not act on it still
+/// counts, and the next stage stops as soon as the run reaches the rule's length.
 #[test]
-fn the_steady_state_rule_ends_a_stage_only_when_its_window_is_flat() {
+fn the_became_dynamic_count_runs_across_stages() {
     let w = &shared().world;
-    let l = loading(w, 1000);
-    let rate = 1e-6 / w.params.dt;
-    let steady = |tol: f64| {
-        let mut st = pure_shear(SIGMA_N, rate, 0.008, &l);
-        st.until.push(EndCondition::SteadyState(SteadyRule {
-            window: 3,
-            gamma_tol: tol,
-            void_tol: tol,
-            a_tol: tol,
-            sin_phi_tol: tol,
-        }));
-        st
-    };
-    // Any window is flat within 10: the stage ends at its third extract, by rule 1.
-    let (m, ends) = run_stages(vec![steady(10.0)]);
-    assert_eq!(ends, vec![(0, test::EndReason::Condition(1))]);
-    assert_eq!(m.len(), 3);
-    // No real window is flat within 1e-12: the strain limit ends the stage.
-    let (m, ends) = run_stages(vec![steady(1e-12)]);
-    assert_eq!(ends, vec![(0, test::EndReason::Condition(0))]);
-    assert!(m.last().unwrap().strain_inv.eps_t >= 0.008);
+    let mut l = loading(w, 100);
+    let rate = 1e-6 / w.params().dt;
+    let mut first = pure_shear(SIGMA_N, rate, 0.05, &l);
+    first.until = vec![EndCondition::Cycles(200)];
+    l.dynamic = Some(OnDynamic::Stop);
+    let second = pure_shear(SIGMA_N, rate, 0.05, &l);
+    let s = shared().clone();
+    let rule = DynamicRule { ratio: 1e-3, extracts: 3 };
+    let mut run = TestRun::new(s.world, s.apparatus, vec![first, second], vec![]).unwrap().with_dynamic_rule(rule).unwrap();
+    let mut ends = Vec::new();
+    let r = run
+        .run_to_end(|e| {
+            if let Event::StageDone { stage, reason } = e {
+                ends.push((*stage, *reason));
+            }
+        })
+        .unwrap();
+    // Extracts at 100 and 200 cycles of stage 0 (which carries on), then the first of stage 1.
+    assert_eq!(r, test::FinishReason::Dynamic { stage: 1 });
+    assert_eq!(ends[0], (0, test::EndReason::Condition(0)));
+    assert!(matches!(ends[1], (1, test::EndReason::Dynamic { ratio }) if ratio > 1e-3), "{ends:?}");
+    assert_eq!(run.stage_cycles, 100);
+    assert!(DynamicRule::default().ratio == 1.0 && DynamicRule::default().extracts == 3);
+    assert!(TestRun::new(shared().world.clone(), shared().apparatus.clone(), vec![pure_shear(SIGMA_N, rate, 0.05, &l)], vec![])
+        .unwrap()
+        .with_dynamic_rule(DynamicRule { ratio: 1.0, extracts: 0 })
+        .is_err());
 }
 
 #[test]
 fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
     let s = shared();
     let l = loading(&s.world, 200);
-    let mut st = pure_shear(SIGMA_N, 5e-7 / s.world.params.dt, 0.5, &l);
+    let mut st = pure_shear(SIGMA_N, 5e-7 / s.world.params().dt, 0.5, &l);
     st.until = vec![EndCondition::External];
     let mut run = TestRun::new(s.world.clone(), s.apparatus.clone(), vec![st], vec![]).unwrap();
     // Without the caller's word, the stage goes on through extracts.
@@ -621,7 +640,7 @@ fn an_external_end_condition_ends_the_stage_only_when_the_caller_says_so() {
     run.end_stage_external(0).unwrap();
     assert_eq!(
         run.advance(10_000).unwrap(),
-        Event::StageDone { stage: 0, reason: disco_dem::test::EndReason::Condition(0) }
+        Event::StageDone { stage: 0, reason: disco_dem::apparatus::test::EndReason::Condition(0) }
     );
     assert!(matches!(run.advance(10_000).unwrap(), Event::Finished(_)));
     assert!(run.end_stage_external(0).is_err(), "finished tests have no stage to end");

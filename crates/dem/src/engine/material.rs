@@ -1,4 +1,4 @@
-//! Disc types: the material and size shared by many discs (METHOD §1).
+//! Disc types: the material and size shared by many discs (docs/method.md §1).
 //!
 //! Units are the thesis's dimensionless values, used consistently: lengths, forces per unit
 //! thickness, stresses = force/length. A disc's mass is per unit thickness, m = ρπr².
@@ -91,10 +91,4 @@ pub fn size_family(sizes: &[(f64, usize)], density: f64, kn_r: f64, ks_over_kn: 
         .iter()
         .map(|&(radius, _)| DiscType { radius, density, stiffness: Stiffness::KnR(kn_r), ks_over_kn, mu, cohesion: 0.0 })
         .collect()
-}
-
-/// Springs in series, k = kA kB / (kA + kB) (METHOD §1).
-#[inline]
-pub fn series(ka: f64, kb: f64) -> f64 {
-    if ka + kb > 0.0 { ka * kb / (ka + kb) } else { 0.0 }
 }

@@ -1,10 +1,10 @@
-//! One boundary-control model (METHOD §3) and the apparatus that applies it.
+//! One boundary-control model (docs/method.md §3) and the apparatus that applies it.
 //!
 //! Every cycle each boundary disc at x gets the velocity v_i = ε̇_ij (x_j − x_c,j)   (4.20)
 //! about the polygon centroid x_c, where the applied strain rate is
 //!
 //! ```text
-//! ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::servo`]),
+//! ε̇ = ε̇^b (prescribed) + Σ servo terms (see [`crate::apparatus::servo`]),
 //! ```
 //!
 //! a servo term being dropped for any entry where it opposes a non-zero prescribed rate and is
@@ -29,16 +29,17 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::apparatus_measure::{StrainGauge, Tensor, contact_stress};
-use crate::boundary::Boundary;
-use crate::discs::Motion;
-use crate::health::DemError;
-use crate::servo::{Servo, servo_rate};
+use crate::apparatus::measure::{StrainGauge, Tensor, contact_stress};
+use crate::apparatus::boundary::Boundary;
+use crate::engine::discs::Motion;
+use crate::engine::health::DemError;
+use crate::apparatus::servo::{Servo, servo_rate};
 
-use crate::world::World;
+use crate::engine::world::World;
 
-/// How boundary discs move under the applied strain rate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// How boundary discs move under the applied strain rate. No default: production uses
+/// `Responsive`; `Prescribed` is for kinematic checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum BoundaryMotion {
     /// Velocity from (4.20), then respond to own forces for one step (DISC).
     Responsive,
@@ -49,7 +50,6 @@ pub enum BoundaryMotion {
     /// grows with the compressive strain and the run stops with an overlap error at
     /// εt ≈ 8.5%; before that the rigidly driven rim raises sin φ to 0.6–0.74, against
     /// 0.35–0.40 with [`BoundaryMotion::Responsive`]. Use Responsive for tests to 10–20%.
-    #[default]
     Prescribed,
 }
 
@@ -62,7 +62,7 @@ pub struct Control {
     pub servos: Vec<Servo>,
     /// Servo gain g (1/time): the largest servo strain rate, reached at 100% stress error.
     pub gain: f64,
-    /// Integral time of the servo in cycles (0: proportional only, the formula of METHOD §3).
+    /// Integral time of the servo in cycles (0: proportional only, the formula of docs/method.md §3, cf. (4.21)).
     /// With responsive boundary discs a proportional servo holds its stress with a steady
     /// error (each boundary disc yields by F Δt²/m per cycle, which the servo must undo), so
     /// the stage helpers add integral action: ε̇ = g (e + (1/T) Σ e Δn), clipped to ±g.
@@ -234,7 +234,8 @@ pub struct Apparatus {
 }
 
 impl Apparatus {
-    /// An apparatus on the world's current discs (strain zero, no rate).
+    /// An apparatus on the world's current discs (strain zero, no rate, responsive boundary
+    /// discs: a stage sets its own [`Control::motion`] when it begins).
     pub fn new(w: &mut World) -> Self {
         w.prepare();
         let boundary = Boundary::new(w);
@@ -249,7 +250,7 @@ impl Apparatus {
             frozen: false,
             affine: false,
         };
-        a.set_motion(w, BoundaryMotion::Prescribed);
+        a.apply_motions(w);
         a.stress = contact_stress(w, &a.boundary);
         a
     }
@@ -266,7 +267,7 @@ impl Apparatus {
             if w.discs.motion[k] != want {
                 w.set_motion(k, want);
                 if want == Motion::Prescribed {
-                    w.discs.kin[k].w = 0.0;
+                    w.set_spin(k, 0.0);
                 }
             }
         }
@@ -292,36 +293,16 @@ impl Apparatus {
 
     /// One cycle: boundary velocities from (4.20), then the DEM cycle.
     ///
-    /// Boundary discs are [`Motion::Prescribed`] in the world, so the velocity set here is the
-    /// one they move with and the one the contact law sees. A responsive boundary disc adds
-    /// its own response to its contact forces, by the update (4.14):
-    /// v = ε̇(x − x_c) + F Δt/(m(1+αΔt/2)), ω ← ω(1−αΔt/2)/(1+αΔt/2) + M Δt/(I(1+αΔt/2)),
-    /// using the forces of the previous cycle (the world computes forces and integrates in one
-    /// pass, so this is the only order that keeps the contact law's velocity equal to the
-    /// disc's actual motion; the one-cycle lag is stable at the mobility k Δt²/m ≤ 4 frac²).
+    /// Boundary discs are [`Motion::Prescribed`] in the world, so the velocity set here
+    /// ([`World::drive`]) is the one they move with and the one the contact law sees; a
+    /// responsive boundary disc adds its own response to its contact forces by (4.14).
     pub fn cycle(&mut self, w: &mut World) -> Result<(), DemError> {
         let c = self.boundary.centroid;
         let l = if self.frozen { [[0.0; 2]; 2] } else { self.rate };
         let respond = !self.frozen && self.motion == BoundaryMotion::Responsive;
-        let (dt, alpha) = (w.params.dt, w.params.alpha);
-        let a = 0.5 * alpha * dt;
-        let c1 = (1.0 - a) / (1.0 + a);
-        for &k in &self.boundary.vertices {
-            let (vx, vy, spin) = if respond {
-                let t = &w.types[w.discs.ty[k] as usize];
-                let f = w.discs.force[k];
-                let (am, ai) = (dt / (t.mass() * (1.0 + a)), dt / (t.inertia() * (1.0 + a)));
-                (f[0] * am, f[1] * am, w.discs.kin[k].w * c1 + f[2] * ai)
-            } else {
-                (0.0, 0.0, 0.0)
-            };
-            let d = &mut w.discs.kin[k];
-            let (dx, dy) = (d.x - c[0], d.y - c[1]);
-            d.vx = l[0][0] * dx + l[0][1] * dy + vx;
-            d.vy = l[1][0] * dx + l[1][1] * dy + vy;
-            d.w = spin;
-        }
+        w.drive(&self.boundary.vertices, l, c, respond);
         if self.affine && !self.frozen {
+            let dt = w.params.dt;
             w.deform_affine(l.map(|r| r.map(|x| x * dt)), c);
         }
         w.step()
