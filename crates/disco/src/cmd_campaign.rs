@@ -227,6 +227,46 @@ pub fn query_extracts(db: &Path, job: &str, format: Format) -> anyhow::Result<()
     })
 }
 
+/// `disco query --db DB snapshots --job JOB`: the job's stored configurations.
+pub fn query_snapshots(db: &Path, job: &str, format: Format) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let t = async {
+            let id = query::resolve_job(&pool, job).await?;
+            disco_runner::snapshot::list(&pool, &id).await
+        }
+        .await;
+        pool.close().await;
+        print(&t?, format);
+        Ok(())
+    })
+}
+
+/// `disco query --db DB snapshot --job JOB [--at CYCLE] [--contacts]`: one stored
+/// configuration (default the job's last) as a table of discs, or of contacts.
+pub fn query_snapshot(db: &Path, job: &str, at: Option<u64>, contacts: bool, format: Format) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let s = async {
+            let id = query::resolve_job(&pool, job).await?;
+            let cycle = match at {
+                Some(c) => c,
+                None => {
+                    let list = disco_runner::snapshot::list(&pool, &id).await?;
+                    let last = list.rows.last().and_then(|r| r.first()).and_then(|v| v.as_u64());
+                    last.ok_or_else(|| store::StoreError::Other(format!("job {id} has no stored configurations (campaign [extract] snapshots)")))?
+                }
+            };
+            disco_runner::snapshot::load(&pool, &id, cycle).await
+        }
+        .await;
+        pool.close().await;
+        let s = s?;
+        print(&if contacts { s.contacts_table() } else { s.discs_table() }, format);
+        Ok(())
+    })
+}
+
 /// `disco export --db DB DIR`: every table as CSV files in DIR.
 pub fn export(db: &Path, dir: &Path) -> anyhow::Result<()> {
     runtime()?.block_on(async move {

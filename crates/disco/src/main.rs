@@ -4,7 +4,6 @@ mod cmd_bench;
 mod cmd_campaign;
 mod cmd_fabric;
 mod cmd_plot;
-mod plot;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -95,12 +94,23 @@ enum Cmd {
         #[command(subcommand)]
         what: QueryWhat,
     },
-    /// Plot a result table as an SVG file.
+    /// Draw a figure of the results as an SVG or PNG file.
     Plot {
         #[arg(long)]
         db: PathBuf,
         #[command(subcommand)]
         what: PlotWhat,
+    },
+    /// One self-contained HTML page of a campaign's results: tables, figures, every job.
+    Report {
+        #[arg(long)]
+        db: PathBuf,
+        /// Only this campaign's jobs (default: every job in the database).
+        #[arg(long)]
+        campaign: Option<String>,
+        /// HTML file to write (default: report.html).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
     },
     /// Export every table of a database as CSV files into a directory.
     Export {
@@ -133,17 +143,37 @@ enum QueryWhat {
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_campaign::Format,
     },
+    /// One stored configuration of a job (default its last): its discs (disc, x, y, r,
+    /// boundary) or, with --contacts, its touching pairs (i, j, f_n, f_t).
+    Snapshot {
+        #[arg(long)]
+        job: String,
+        /// The snapshot at this cycle (see `disco query snapshots`).
+        #[arg(long)]
+        at: Option<u64>,
+        #[arg(long)]
+        contacts: bool,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
+    /// The configuration snapshots of a job (`[extract] snapshots`): cycle, stage, εt, sizes.
+    Snapshots {
+        #[arg(long)]
+        job: String,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_campaign::Format,
+    },
 }
 
 #[derive(Subcommand)]
 enum PlotWhat {
-    /// φ_max and φ_∞ against φμ = atan μ (degrees), one series per load path (and stiffness).
+    /// φ_max and φ_∞ against φμ = atan μ (degrees), one series per load path (and sample, stiffness).
     FrictionAngles {
-        /// SVG file to write (default: friction-angles.svg).
+        /// File to write, .svg or .png (default: friction-angles.svg).
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
-    /// Extract columns of one job against another column (`sin_phi` = |σt/σn| is derived).
+    /// Extract columns of one job against another column (`sin_phi` = |σt/σn| and a few more are derived).
     Extracts {
         #[arg(long)]
         job: String,
@@ -153,7 +183,64 @@ enum PlotWhat {
         /// Column(s) on the vertical axis, comma-separated.
         #[arg(long, value_delimiter = ',', default_value = "sin_phi")]
         y: Vec<String>,
-        /// SVG file to write (default: extracts-JOB.svg).
+        /// File to write, .svg or .png (default: extracts-JOB.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// The thesis's history figures of one job: stress ratio, volumetric strain, anisotropy
+    /// (3.47), principal directions, γ against e, m_v against γ/(1+e) (5.1).
+    History {
+        #[arg(long)]
+        job: String,
+        /// One figure: stress-ratio, volumetric, anisotropy, directions, coordination, density
+        /// (default: all of them in one sheet).
+        #[arg(long, default_value = "all")]
+        figure: String,
+        /// File to write, .svg or .png (default: history-JOB.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// One extract column against another for several jobs, one colour each.
+    Overlay {
+        /// Jobs (ids, prefixes or test names), comma-separated (default: all, or the campaign's).
+        #[arg(long, value_delimiter = ',')]
+        jobs: Vec<String>,
+        #[arg(long)]
+        campaign: Option<String>,
+        #[arg(long, default_value = "eps_t")]
+        x: String,
+        #[arg(long, default_value = "sin_phi")]
+        y: String,
+        /// File to write, .svg or .png (default: overlay-Y.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Rose diagrams of E(θ), f̄n(θ), f̄t(θ), μ̄(θ) with their Fourier fits, one column per
+    /// extract (default: the first, the peak of sin φ and the last).
+    Rose {
+        #[arg(long)]
+        job: String,
+        /// Extract cycles, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        at: Vec<u64>,
+        /// Deviatoric strains: the first extract at or past each, comma-separated.
+        #[arg(long = "eps-t", value_delimiter = ',')]
+        eps_t: Vec<f64>,
+        /// File to write, .svg or .png (default: rose-JOB.svg).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+    },
+    /// Force chains of a stored snapshot (default: the job's last one).
+    Forces {
+        #[arg(long)]
+        job: String,
+        /// The snapshot at this cycle.
+        #[arg(long)]
+        at: Option<u64>,
+        /// The first snapshot at or past this deviatoric strain.
+        #[arg(long = "eps-t")]
+        eps_t: Option<f64>,
+        /// File to write, .svg or .png (default: forces-JOB.svg).
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
@@ -196,11 +283,27 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Query { db, what } => match what {
             QueryWhat::FrictionAngles { format } => cmd_campaign::query_friction_angles(&db, format),
             QueryWhat::Extracts { job, format } => cmd_campaign::query_extracts(&db, &job, format),
+            QueryWhat::Snapshots { job, format } => cmd_campaign::query_snapshots(&db, &job, format),
+            QueryWhat::Snapshot { job, at, contacts, format } => {
+                cmd_campaign::query_snapshot(&db, &job, at, contacts, format)
+            }
         },
         Cmd::Plot { db, what } => match what {
             PlotWhat::FrictionAngles { output } => cmd_plot::friction_angles(&db, output.as_deref()),
             PlotWhat::Extracts { job, x, y, output } => cmd_plot::extracts(&db, &job, &x, &y, output.as_deref()),
+            PlotWhat::History { job, figure, output } => cmd_plot::history(&db, &job, &figure, output.as_deref()),
+            PlotWhat::Overlay { jobs, campaign, x, y, output } => {
+                cmd_plot::overlay(&db, &jobs, campaign.as_deref(), &x, &y, output.as_deref())
+            }
+            PlotWhat::Rose { job, at, eps_t, output } => {
+                cmd_plot::rose(&db, &job, cmd_plot::pick(&at, &eps_t)?, output.as_deref())
+            }
+            PlotWhat::Forces { job, at, eps_t, output } => {
+                let pick = cmd_plot::pick(&at.into_iter().collect::<Vec<_>>(), &eps_t.into_iter().collect::<Vec<_>>())?;
+                cmd_plot::forces(&db, &job, pick, output.as_deref())
+            }
         },
+        Cmd::Report { db, campaign, output } => cmd_plot::report(&db, campaign.as_deref(), output.as_deref()),
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
     }
 }

@@ -87,6 +87,21 @@ fn wait_for_checkpoint(db: &Path, child: &mut Child) {
     }
 }
 
+/// Every snapshot of a job: (cycle, stage, discs, contacts, blob), read from the database.
+fn snapshots(db: &Path, job: &str) -> Vec<(i64, i64, i64, i64, Vec<u8>)> {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let url = format!("sqlite://{}?mode=ro", db.display());
+        use sqlx::Connection;
+        let mut c = sqlx::SqliteConnection::connect(&url).await.unwrap();
+        sqlx::query_as("SELECT cycle, stage, discs, contacts, data FROM snapshots WHERE job = ? ORDER BY cycle")
+            .bind(job)
+            .fetch_all(&mut c)
+            .await
+            .unwrap()
+    })
+}
+
 fn integrity_ok(db: &Path) -> bool {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
@@ -102,6 +117,9 @@ fn integrity_ok(db: &Path) -> bool {
 fn a_killed_run_resumes_from_its_checkpoint_and_equals_an_uninterrupted_one() {
     let dir = tempfile::tempdir().unwrap();
     let c = campaign(dir.path(), "resume", "0.5", "", "");
+    // Snapshots at every 3rd extract and at the stage's end ride along.
+    let text = std::fs::read_to_string(&c).unwrap().replace("every = 2000", "every = 2000\nsnapshots = 3");
+    std::fs::write(&c, text).unwrap();
     let (a, b) = (dir.path().join("a.sqlite"), dir.path().join("b.sqlite"));
 
     let out = disco(&["run", s(&c), "--db", s(&a), "--workers", "1"]);
@@ -127,6 +145,15 @@ fn a_killed_run_resumes_from_its_checkpoint_and_equals_an_uninterrupted_one() {
     assert_eq!(ea, eb, "extracts of the resumed run equal the uninterrupted run's, bit for bit");
     let cycles: Vec<u64> = eb.iter().map(|r| r["cycle"].as_u64().unwrap()).collect();
     assert!(cycles.windows(2).all(|w| w[0] < w[1]), "no duplicated or unordered extracts");
+    let (sa, sb) = (snapshots(&a, &job), snapshots(&b, &job));
+    let want: Vec<i64> = cycles.iter().step_by(3).map(|&c| c as i64).chain(cycles.last().map(|&c| c as i64)).collect();
+    let mut want = want;
+    want.dedup();
+    assert_eq!(sb.iter().map(|s| s.0).collect::<Vec<_>>(), want, "every 3rd extract and the stage end, once each");
+    assert!(sb.iter().all(|s| s.2 == 200 && s.3 > 200), "200 discs and their contacts");
+    assert!(sa == sb, "snapshots of the resumed run equal the uninterrupted run's, byte for byte");
+    let listed = json(&["query", "--db", s(&b), "snapshots", "--job", &job, "--format", "json"]);
+    assert_eq!(listed.as_array().unwrap().len(), want.len());
     assert!(integrity_ok(&b));
 
     // Re-running a finished campaign repeats nothing.

@@ -289,7 +289,7 @@ fn an_unknown_column_names_it_lists_the_valid_ones_and_writes_nothing() {
 }
 
 #[test]
-fn a_missing_job_fails_as_disco_query_does_and_so_does_a_non_svg_file() {
+fn a_missing_job_fails_as_disco_query_does_and_so_does_an_unknown_file_type() {
     let dir = tempfile::tempdir().unwrap();
     let db = database(dir.path());
     let query = disco(dir.path()).args(["query", "--db", s(&db), "extracts", "--job", "nosuch"]).output().unwrap();
@@ -300,8 +300,8 @@ fn a_missing_job_fails_as_disco_query_does_and_so_does_a_non_svg_file() {
     assert_eq!(err, String::from_utf8_lossy(&query.stderr));
     assert!(!dir.path().join("extracts-nosuch.svg").exists());
 
-    let out = disco(dir.path()).args(["plot", "--db", s(&db), "friction-angles", "-o", "fa.png"]).output().unwrap();
+    let out = disco(dir.path()).args(["plot", "--db", s(&db), "friction-angles", "-o", "fa.pdf"]).output().unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("only SVG"));
-    assert!(!dir.path().join("fa.png").exists());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("ending in .svg or .png"));
+    assert!(!dir.path().join("fa.pdf").exists());
 }

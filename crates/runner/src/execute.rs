@@ -29,6 +29,7 @@ use disco_fabric::ContactVector;
 
 use crate::executor::{Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::snapshot::{self, Snapshot};
 use crate::spec::{Fidelity, JobSpec, StageSpec};
 use crate::summary::summarise;
 
@@ -410,6 +411,9 @@ impl Executor for PhysicsExecutor {
                     let (e, h) = extract_row(&st.run, &m, bins);
                     st.extracts.push(e.clone());
                     sink.extract(e, h);
+                    if snapshot::due_at_extract(&job.extract.snapshots, &st.extracts) {
+                        sink.snapshot(Snapshot::capture(&st.run, m.cycle, m.stage as u32));
+                    }
                     // Steady state (the summary's rule over this stage's extracts so far), unless
                     // the test ended the stage at this extract itself.
                     let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
@@ -422,6 +426,10 @@ impl Executor for PhysicsExecutor {
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    // The state is still that of the stage's last extract.
+                    if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
+                        sink.snapshot(Snapshot::capture(&st.run, now, stage as u32));
+                    }
                     if let EndReason::Dynamic { ratio } = reason {
                         tracing::warn!(cycle = now, ratio, "test stopped: the sample became dynamic");
                     }

@@ -5,7 +5,8 @@
 //! result leaves. The sink forwards to the database's single writer task, in order.
 //!
 //! Rules the executor must follow:
-//! 1. Emit extracts with [`JobSink::extract`] in increasing cycle order. Re-emitting a cycle
+//! 1. Emit extracts with [`JobSink::extract`] in increasing cycle order (and snapshots, with
+//!    [`JobSink::snapshot`], after the extract of their cycle). Re-emitting a cycle
 //!    (after a resume) replaces the row; rows after the resumed checkpoint's cycle are deleted
 //!    by the runner before `execute` is called, so a resume never duplicates or loses a row.
 //! 2. Call [`JobSink::wants_checkpoint`] at safe points (between cycles); when it says yes,
@@ -23,6 +24,7 @@
 //! 6. Use `tracing` freely: on the executor thread it goes to `<DB>.d/logs/<job>.log`.
 
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::snapshot::Snapshot;
 use crate::spec::JobSpec;
 
 /// Why an attempt did not produce a summary.
@@ -58,6 +60,10 @@ pub trait Executor: Send + Sync + 'static {
 pub trait JobSink {
     /// One extract and its histograms (may be empty).
     fn extract(&mut self, e: Extract, h: Vec<Histogram>);
+
+    /// A configuration snapshot at the cycle of an extract already sent (same ordering and
+    /// resume rules as extracts; see `snapshot.rs` for when the physics executor takes them).
+    fn snapshot(&mut self, s: Snapshot);
 
     /// Persist the executor's complete state at `cycle`. Errors are reported back so the
     /// executor can decide (normally: return `JobError::Retryable`).

@@ -12,6 +12,7 @@
 //! - [`checkpoint`]: atomic checksummed checkpoint files; [`fsguard`]: no network filesystems;
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
 //!   each); [`query`]: status/results/export;
+//! - [`snapshot`]: configuration snapshots (discs and contact forces) at chosen extracts;
 //! - [`table`]: json/csv/aligned output.
 
 pub mod campaign;
@@ -24,6 +25,7 @@ pub mod query;
 pub mod queue;
 pub mod results;
 pub mod scheduler;
+pub mod snapshot;
 pub mod spec;
 pub mod store;
 pub mod summary;
@@ -33,6 +35,7 @@ pub use campaign::{Campaign, CampaignError};
 pub use execute::PhysicsExecutor;
 pub use executor::{Executor, JobError, JobSink};
 pub use results::{Extract, Histogram, JobSummary, StageEvent};
-pub use spec::{EndSpec, ExtractSpec, Fidelity, JobSpec, MaterialSpec, SampleSpec, ServoSpec, StageSpec, StrainRate};
 pub use queue::JobStatus;
+pub use snapshot::Snapshot;
+pub use spec::{EndSpec, ExtractSpec, Fidelity, JobSpec, MaterialSpec, SampleSpec, ServoSpec, Snapshots, StageSpec, StrainRate};
 pub use store::Store;

@@ -173,6 +173,11 @@ async fn dump(pool: &SqlitePool, sql: &str, campaign: Option<&str>) -> R<Table> 
         q = q.bind(c);
     }
     let rows = q.fetch_all(pool).await?;
+    Ok(rows_table(&rows))
+}
+
+/// Rows as a table, columns named by the result, each cell an integer, real, text or null.
+fn rows_table(rows: &[SqliteRow]) -> Table {
     use sqlx::Column;
     let columns: Vec<String> = match rows.first() {
         Some(r) => r.columns().iter().map(|c| c.name().to_string()).collect(),
@@ -196,7 +201,7 @@ async fn dump(pool: &SqlitePool, sql: &str, campaign: Option<&str>) -> R<Table> 
                 .collect()
         })
         .collect();
-    Ok(Table { columns, rows: out })
+    Table { columns, rows: out }
 }
 
 /// Write `jobs.csv`, `status.csv`, `friction_angles.csv`, `stages.csv`, `extracts.csv`
@@ -237,4 +242,103 @@ pub async fn export(pool: &SqlitePool, campaign: Option<&str>, dir: &Path) -> R<
         written.push(p);
     }
     Ok(written)
+}
+
+/// A job as stored: id, test, load path, status and its resolved spec.
+#[derive(Debug, Clone)]
+pub struct JobRow {
+    pub id: String,
+    pub test: Option<String>,
+    pub load_path: String,
+    pub status: String,
+    pub spec: crate::spec::JobSpec,
+}
+
+/// Every job (of a campaign, if given) in submission order, with its spec.
+pub async fn jobs(pool: &SqlitePool, campaign: Option<&str>) -> R<Vec<JobRow>> {
+    let sql = format!("SELECT j.id, j.test, j.load_path, j.status, j.spec FROM jobs j WHERE 1{} ORDER BY j.seq", scope(campaign));
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
+    if let Some(c) = campaign {
+        q = q.bind(c);
+    }
+    let mut out = Vec::new();
+    for r in q.fetch_all(pool).await? {
+        let id: String = r.try_get("id")?;
+        let spec: String = r.try_get("spec")?;
+        let spec = serde_json::from_str(&spec)
+            .map_err(|e| StoreError::Other(format!("job {id}: stored spec does not parse: {e}")))?;
+        out.push(JobRow { test: r.try_get("test")?, load_path: r.try_get("load_path")?, status: r.try_get("status")?, spec, id });
+    }
+    Ok(out)
+}
+
+/// A stored campaign: name, description, the file's text.
+#[derive(Debug, Clone)]
+pub struct CampaignRow {
+    pub name: String,
+    pub description: Option<String>,
+    pub path: Option<String>,
+    pub source: String,
+}
+
+/// Campaigns in the database, oldest submission first.
+pub async fn campaigns(pool: &SqlitePool) -> R<Vec<CampaignRow>> {
+    let rows = sqlx::query("SELECT name, description, path, source FROM campaigns ORDER BY submitted_at, name").fetch_all(pool).await?;
+    rows.iter()
+        .map(|r| {
+            Ok(CampaignRow {
+                name: r.try_get("name")?,
+                description: r.try_get("description")?,
+                path: r.try_get("path")?,
+                source: r.try_get("source")?,
+            })
+        })
+        .collect()
+}
+
+/// The stages of a job (resolved id), in order.
+pub async fn stages(pool: &SqlitePool, job: &str) -> R<Vec<crate::results::StageEvent>> {
+    let rows = sqlx::query("SELECT stage, name, start_cycle, end_cycle, end_reason FROM stages WHERE job = ? ORDER BY stage")
+        .bind(job)
+        .fetch_all(pool)
+        .await?;
+    rows.iter()
+        .map(|r| {
+            Ok(crate::results::StageEvent {
+                index: r.try_get::<i64, _>("stage")? as u32,
+                name: r.try_get("name")?,
+                start_cycle: r.try_get::<i64, _>("start_cycle")? as u64,
+                end_cycle: r.try_get::<Option<i64>, _>("end_cycle")?.map(|c| c as u64),
+                end_reason: r.try_get("end_reason")?,
+            })
+        })
+        .collect()
+}
+
+/// The orientation histogram of a job (resolved id) at an extract's cycle, by bin.
+pub async fn histograms(pool: &SqlitePool, job: &str, cycle: u64) -> R<Vec<crate::results::Histogram>> {
+    let rows = sqlx::query("SELECT bin, theta, count, fn_mean, ft_mean, l_mean FROM histograms WHERE job = ? AND cycle = ? ORDER BY bin")
+        .bind(job)
+        .bind(cycle as i64)
+        .fetch_all(pool)
+        .await?;
+    rows.iter()
+        .map(|r| {
+            Ok(crate::results::Histogram {
+                bin: r.try_get::<i64, _>("bin")? as u32,
+                theta: r.try_get("theta")?,
+                count: r.try_get::<i64, _>("count")? as u64,
+                fn_mean: r.try_get("fn_mean")?,
+                ft_mean: r.try_get("ft_mean")?,
+                l_mean: r.try_get("l_mean")?,
+            })
+        })
+        .collect()
+}
+
+/// The stored summary of a job (resolved id) as a one-row table with the columns the
+/// database has (empty when the job has none yet).
+pub async fn job_summary(pool: &SqlitePool, job: &str) -> R<Table> {
+    let rows = sqlx::query("SELECT * FROM job_summaries WHERE job = ?").bind(job).fetch_all(pool).await?;
+    Ok(rows_table(&rows))
 }

@@ -94,6 +94,32 @@ pub struct ExtractSpec {
     pub relax: bool,
     /// Orientation bins of the contact histograms.
     pub bins: u32,
+    /// Which extracts also store the configuration (discs and contact forces). Left out of the
+    /// stored JSON when `none`, so jobs without snapshots keep the ids they always had.
+    #[serde(default, skip_serializing_if = "Snapshots::is_none")]
+    pub snapshots: Snapshots,
+}
+
+/// Configuration snapshots (`[extract] snapshots`): every form but `none` includes the
+/// extract at the end of each stage. Stored in the `snapshots` table (`snapshot.rs`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Snapshots {
+    /// No snapshots (`"none"`, the default).
+    #[default]
+    None,
+    /// At each stage's last extract (`"stage_end"`).
+    StageEnd,
+    /// Every k-th extract of the job, counting from its first (`"all"` is 1, or an integer k).
+    Every(u64),
+    /// The first extract at or past each deviatoric strain εt (a list of numbers), and stage ends.
+    EpsT(Vec<f64>),
+}
+
+impl Snapshots {
+    pub fn is_none(&self) -> bool {
+        *self == Snapshots::None
+    }
 }
 
 /// Prescribed strain rate per cycle; `e12` means ε̇12 = ε̇21.

@@ -21,6 +21,7 @@ use crate::campaign::Campaign;
 use crate::checkpoint::{CheckpointDir, CheckpointMeta};
 use crate::queue::{self, Claimed, JobStatus, Outcome};
 use crate::results::{Extract, Histogram, StageEvent};
+use crate::snapshot::Snapshot;
 
 /// How long a connection waits for another process's lock before giving up.
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
@@ -87,6 +88,8 @@ pub(crate) enum Op {
     /// Delete extracts/histograms after `cycle` (all when `None`): run before an attempt starts.
     TrimAfter { job: String, cycle: Option<u64> },
     Extract { job: String, e: Box<Extract>, h: Vec<Histogram> },
+    /// A configuration snapshot (`data` is its encoded blob); sent after its extract.
+    Snapshot { job: String, s: Box<Snapshot>, data: Vec<u8> },
     Stage { job: String, ev: StageEvent },
     Checkpoint { meta: CheckpointMeta },
     PutSample { key: String, spec: String, data: Vec<u8> },
@@ -102,11 +105,14 @@ pub(crate) enum Op {
 
 impl Op {
     fn batchable(&self) -> bool {
-        matches!(self, Op::Extract { .. } | Op::Stage { .. } | Op::Checkpoint { .. } | Op::Flush { .. })
+        matches!(
+            self,
+            Op::Extract { .. } | Op::Snapshot { .. } | Op::Stage { .. } | Op::Checkpoint { .. } | Op::Flush { .. }
+        )
     }
     fn job(&self) -> Option<&str> {
         match self {
-            Op::Extract { job, .. } | Op::Stage { job, .. } => Some(job),
+            Op::Extract { job, .. } | Op::Snapshot { job, .. } | Op::Stage { job, .. } => Some(job),
             Op::Checkpoint { meta } => Some(&meta.job),
             _ => None,
         }
@@ -234,6 +240,16 @@ impl Writer {
     /// Queue an extract and its histograms (fire and forget, see [`Writer::flush`]).
     pub fn extract_blocking(&self, job: &str, e: Extract, h: Vec<Histogram>) -> Result<()> {
         self.send_blocking(Op::Extract { job: job.to_string(), e: Box::new(e), h })
+    }
+
+    /// Queue a snapshot (fire and forget; after its extract). Encodes it here, on the
+    /// caller's thread.
+    pub fn snapshot_blocking(&self, job: &str, s: Snapshot) -> Result<()> {
+        let t = std::time::Instant::now();
+        let data = s.encode();
+        tracing::debug!(cycle = s.cycle, discs = s.discs(), contacts = s.contacts(), bytes = data.len(),
+            encode_ms = t.elapsed().as_secs_f64() * 1e3, "snapshot");
+        self.send_blocking(Op::Snapshot { job: job.to_string(), s: Box::new(s), data })
     }
 
     /// Queue a stage event (fire and forget).
@@ -460,6 +476,7 @@ async fn apply(
         Op::TrimAfter { job, cycle } => {
             let c = cycle.map(|c| c as i64).unwrap_or(-1);
             sqlx::query("DELETE FROM histograms WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+            sqlx::query("DELETE FROM snapshots WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
             sqlx::query("DELETE FROM extracts WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
             sqlx::query("DELETE FROM stages WHERE job = ? AND start_cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
             sqlx::query("UPDATE stages SET end_cycle = NULL, end_reason = NULL WHERE job = ? AND end_cycle > ?")
@@ -474,6 +491,10 @@ async fn apply(
         }
         Op::Extract { job, e, h } => {
             insert_extract(conn, job, e, h).await?;
+            Commit(Reply::Written)
+        }
+        Op::Snapshot { job, s, data } => {
+            crate::snapshot::insert(conn, job, s, data).await?;
             Commit(Reply::Written)
         }
         Op::Stage { job, ev } => {

@@ -296,3 +296,33 @@ fn the_sample_key_includes_friction_and_the_sample_format() {
     assert_ne!(a.sample_key(), b.sample_key());
     assert!(a.sample_key().ends_with(&format!("-mu{}-v{}", a.material.mu, disco_runner::spec::SAMPLE_FORMAT)));
 }
+
+#[test]
+fn snapshot_schedules_parse_and_leave_other_ids_alone() {
+    use disco_runner::Snapshots;
+    let src = format!("{BASE}{MATRIX}");
+    let plain = Campaign::parse(&src, Path::new("t.toml"), None).unwrap();
+    assert!(plain.jobs.iter().all(|j| j.extract.snapshots == Snapshots::None));
+    for (value, want) in [
+        ("\"stage_end\"", Snapshots::StageEnd),
+        ("\"all\"", Snapshots::Every(1)),
+        ("5", Snapshots::Every(5)),
+        ("[0.1, 0.02, 0.02]", Snapshots::EpsT(vec![0.02, 0.1])),
+    ] {
+        let with = src.replace("every = 500", &format!("every = 500\nsnapshots = {value}"));
+        let c = Campaign::parse(&with, Path::new("t.toml"), None).unwrap();
+        assert!(c.jobs.iter().all(|j| j.extract.snapshots == want), "{value}");
+        // Snapshots are part of what a job stores, so of its identity; "none" is not written.
+        assert!(c.jobs.iter().zip(&plain.jobs).all(|(a, b)| a.id != b.id), "{value}");
+    }
+    let none = src.replace("every = 500", "every = 500\nsnapshots = \"none\"");
+    let c = Campaign::parse(&none, Path::new("t.toml"), None).unwrap();
+    assert_eq!(c.jobs.iter().map(|j| &j.id).collect::<Vec<_>>(), plain.jobs.iter().map(|j| &j.id).collect::<Vec<_>>());
+
+    for bad in ["\"sometimes\"", "0", "[0.1, -0.2]", "[]", "true"] {
+        let with = src.replace("every = 500", &format!("every = 500\nsnapshots = {bad}"));
+        let (l, _, m) = err_at(&with);
+        assert_eq!(l, line_of(&with, &format!("snapshots = {bad}")), "{bad}: {m}");
+        assert!(m.contains("snapshots") && m.contains("stage_end"), "{bad}: {m}");
+    }
+}

@@ -6,7 +6,7 @@ use std::path::Path;
 use toml::Value;
 
 use super::error::{CampaignError, Ctx, Span};
-use super::params::{Params, defaults};
+use super::params::{Params, defaults, snapshots_of};
 use super::raw::RawFile;
 use super::stages::{flatten_stages, resolve_stage};
 use crate::spec::{ExtractSpec, Fidelity, JobSpec, MaterialSpec, RadiusClass, SampleSpec};
@@ -93,6 +93,8 @@ pub(super) fn build_job(
         every: int("extract_every"),
         relax: boolean("relax").unwrap_or(defaults::RELAX),
         bins: int("bins").map(|b| b as u32).unwrap_or(defaults::BINS),
+        // Checked by `check_param` when it was set.
+        snapshots: p.get("snapshots").and_then(|(v, _)| snapshots_of(v).ok()).unwrap_or_default(),
     };
     let fidelity = fidelity_override
         .or_else(|| text("fidelity").and_then(|f| Fidelity::parse(&f)))

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use toml::{Spanned, Value};
 
 use super::error::{CampaignError, Ctx, Span};
-use crate::spec::{ExtractSpec, Fidelity, RadiusClass};
+use crate::spec::{ExtractSpec, Fidelity, RadiusClass, Snapshots};
 
 /// The values of the job parameters a campaign does not set (the thesis's).
 pub(super) mod defaults {
@@ -29,7 +29,7 @@ pub(super) mod defaults {
 
 /// `[extract]` with nothing set.
 pub(super) fn default_extract() -> ExtractSpec {
-    ExtractSpec { every: None, relax: defaults::RELAX, bins: defaults::BINS }
+    ExtractSpec { every: None, relax: defaults::RELAX, bins: defaults::BINS, snapshots: Snapshots::None }
 }
 
 /// Value type of a job parameter; drives validation and conversion.
@@ -43,6 +43,8 @@ pub(super) enum Kind {
     /// Number with a range rule.
     Num(Rule),
     Fidelity,
+    /// `"none"`, `"stage_end"`, `"all"`, an integer k > 0 or a list of strains εt ≥ 0.
+    Snapshots,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -73,6 +75,7 @@ pub(super) const PARAMS: &[(&str, Kind)] = &[
     ("extract_every", Kind::Int { positive: true }),
     ("relax", Kind::Bool),
     ("bins", Kind::Int { positive: true }),
+    ("snapshots", Kind::Snapshots),
     ("cycles_scale", Kind::Num(Rule::Positive)),
 ];
 
@@ -93,7 +96,7 @@ pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
     ("beta", "beta"),
 ];
 pub(super) const EXTRACT_KEYS: &[(&str, &str)] =
-    &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins")];
+    &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins"), ("snapshots", "snapshots")];
 
 pub(super) fn kind_of(name: &str) -> Option<Kind> {
     PARAMS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
@@ -162,6 +165,38 @@ pub(super) fn check_param(name: &str, v: &Value) -> Result<Value, String> {
             Value::String(s) if Fidelity::parse(s).is_some() => Ok(v.clone()),
             _ => Err(format!("`{name}` must be one of \"draft\", \"standard\", \"reference\"")),
         },
+        Kind::Snapshots => snapshots_of(v).map(|_| v.clone()).map_err(|m| format!("`{name}` {m}")),
+    }
+}
+
+/// The snapshot schedule a `snapshots` value names.
+pub(super) fn snapshots_of(v: &Value) -> Result<Snapshots, String> {
+    const FORMS: &str =
+        "must be \"none\", \"stage_end\", \"all\", an integer k > 0 (every k-th extract) or a list of strains εt ≥ 0";
+    match v {
+        Value::String(s) if s == "none" => Ok(Snapshots::None),
+        Value::String(s) if s == "stage_end" => Ok(Snapshots::StageEnd),
+        Value::String(s) if s == "all" => Ok(Snapshots::Every(1)),
+        Value::Integer(k) if *k > 0 => Ok(Snapshots::Every(*k as u64)),
+        Value::Array(a) if !a.is_empty() => {
+            let mut eps = Vec::new();
+            for x in a {
+                let e = match x {
+                    Value::Float(f) => *f,
+                    Value::Integer(i) => *i as f64,
+                    _ => return Err(format!("{FORMS}; found a list holding {}", x.type_str())),
+                };
+                if !(e.is_finite() && e >= 0.0) {
+                    return Err(format!("{FORMS}; found {e} in the list"));
+                }
+                eps.push(e);
+            }
+            eps.sort_by(f64::total_cmp);
+            eps.dedup();
+            Ok(Snapshots::EpsT(eps))
+        }
+        Value::String(s) => Err(format!("{FORMS}; found \"{s}\"")),
+        other => Err(format!("{FORMS}; found {}", other.type_str())),
     }
 }
 

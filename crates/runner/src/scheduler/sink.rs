@@ -11,6 +11,7 @@ use sqlx::SqlitePool;
 use crate::checkpoint::CheckpointDir;
 use crate::executor::{JobError, JobSink};
 use crate::results::{Extract, Histogram, StageEvent};
+use crate::snapshot::Snapshot;
 use crate::store::{self, Writer};
 
 /// Live state of one running job, shared by the sink (executor thread) and the ticker.
@@ -63,6 +64,12 @@ impl JobSink for Sink {
     fn extract(&mut self, e: Extract, h: Vec<Histogram>) {
         self.state.cycle.fetch_max(e.cycle, Ordering::Relaxed);
         if let Err(err) = self.writer.extract_blocking(&self.job, e, h) {
+            self.note_error(err);
+        }
+    }
+
+    fn snapshot(&mut self, s: Snapshot) {
+        if let Err(err) = self.writer.snapshot_blocking(&self.job, s) {
             self.note_error(err);
         }
     }
