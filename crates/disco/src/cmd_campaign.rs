@@ -109,6 +109,17 @@ pub fn run(
             eprintln!("re-queued {n} failed jobs");
         }
         eprintln!("campaign `{}`: {} jobs ({new} new) in {}", c.name, c.jobs.len(), db.display());
+        let held = disco_runner::slurm::backend::slurm_held_jobs(&store.read, &c.name).await?;
+        if held > 0 {
+            store.close().await?;
+            bail!(
+                "{held} jobs of campaign `{}` are held by Slurm tasks: follow them with `disco run {} --db {} --backend slurm` \
+                 (or `disco status`), or `disco cancel` them first",
+                c.name,
+                path.display(),
+                db.display()
+            );
+        }
         let mut cfg = pool_config(workers, checkpoint_secs);
         cfg.campaign = Some(c.name.clone());
         cfg.mode = Mode::UntilDone;
@@ -170,15 +181,20 @@ pub fn daemon(
         cfg.mode = Mode::Daemon { poll: std::time::Duration::from_secs(2) };
         scheduler::spawn_signal_handler(cfg.stop.clone());
         eprintln!("daemon on {} with {} workers (SIGTERM/SIGINT to stop)", db.display(), cfg.workers);
-        let r = scheduler::run(&store, executor, cfg).await?;
+        // Results of jobs sent to Slurm are ingested while the daemon runs, too.
+        let follower = crate::cmd_slurm::follow_loop(&store, cfg.stop.clone());
+        let (r, ()) = tokio::join!(scheduler::run(&store, executor, cfg), follower);
+        let r = r?;
         store.close().await?;
         eprintln!("daemon stopped: {} done, {} failed, {} interrupted", r.done, r.failed, r.interrupted);
         Ok(())
     })
 }
 
-/// `disco status --db DB`: one row per job.
+/// `disco status --db DB`: one row per job (jobs sent to Slurm: their result files ingested
+/// and Slurm's view merged first).
 pub fn status(db: &Path, format: Format) -> anyhow::Result<()> {
+    crate::cmd_slurm::follow_if_slurm(db)?;
     runtime()?.block_on(async move {
         let pool = store::open_read_pool(db).await?;
         let t = query::status(&pool, None).await?;
@@ -194,14 +210,15 @@ pub fn cancel(db: &Path, job: &str) -> anyhow::Result<()> {
         let store = Store::open(db).await?;
         let id = query::resolve_job(&store.read, job).await?;
         let prev = store.writer.cancel(&id).await?;
-        store.close().await?;
-        match prev {
+        let out = match prev {
             Some(prev) => {
                 eprintln!("job {id}: {prev} → cancelled");
-                Ok(())
+                crate::cmd_slurm::cancel_task(&store, &id).await
             }
-            None => bail!("job {id} has already finished (done or cancelled)"),
-        }
+            None => Err(anyhow::anyhow!("job {id} has already finished (done or cancelled)")),
+        };
+        store.close().await?;
+        out
     })
 }
 

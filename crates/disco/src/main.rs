@@ -4,6 +4,7 @@ mod cmd_bench;
 mod cmd_campaign;
 mod cmd_fabric;
 mod cmd_plot;
+mod cmd_slurm;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -58,6 +59,11 @@ enum Cmd {
         /// Re-queue the campaign's failed jobs first.
         #[arg(long)]
         retry_failed: bool,
+        /// `slurm`: every job as a Slurm array task; this command waits for them.
+        #[arg(long, value_enum, default_value = "local")]
+        backend: cmd_slurm::Backend,
+        #[command(flatten)]
+        slurm: cmd_slurm::SlurmArgs,
     },
     /// Run queued and interrupted jobs of a database until SIGINT/SIGTERM.
     Daemon {
@@ -68,11 +74,33 @@ enum Cmd {
         #[arg(long)]
         checkpoint_secs: Option<f64>,
     },
-    /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated).
+    /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated);
+    /// with `--backend slurm`, also hand them to Slurm as array tasks.
     Submit {
         campaign: PathBuf,
         #[arg(long)]
         db: PathBuf,
+        /// `local`: a `disco daemon` runs them; `slurm`: `sbatch --array`, one task per job.
+        #[arg(long, value_enum, default_value = "local")]
+        backend: cmd_slurm::Backend,
+        /// Seconds between checkpoints of a running task (Slurm; default 300).
+        #[arg(long)]
+        checkpoint_secs: Option<f64>,
+        #[command(flatten)]
+        slurm: cmd_slurm::SlurmArgs,
+    },
+    /// Run one job of a run directory without the database (what each Slurm task runs):
+    /// results go to result files there, for `disco status`/`run` to ingest.
+    Worker {
+        #[arg(long)]
+        run_dir: PathBuf,
+        #[arg(long)]
+        job: String,
+        #[arg(long, default_value_t = 300.0)]
+        checkpoint_secs: f64,
+        /// `<array job>_<task>`: requeue this task on Slurm's time-limit warning (SIGUSR1).
+        #[arg(long)]
+        slurm_task: Option<String>,
     },
     /// List the jobs in a database.
     Status {
@@ -264,7 +292,17 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             cmd_bench::run(discs, cycles, threads, seed, format)
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
-        Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed } => cmd_campaign::run(
+        Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, retry_failed, slurm, fidelity, .. } => {
+            if fidelity.is_some() {
+                anyhow::bail!("--fidelity applies to local runs; for Slurm set `fidelity` in the campaign file");
+            }
+            cmd_slurm::run(&campaign, &db, &slurm, checkpoint_secs, retry_failed)
+        }
+        Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed, slurm, .. } => {
+            if slurm.is_set() {
+                anyhow::bail!("the Slurm options need `--backend slurm`");
+            }
+            cmd_campaign::run(
             &campaign,
             &db,
             workers,
@@ -272,12 +310,24 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             checkpoint_secs,
             retry_failed,
             Arc::new(PhysicsExecutor),
-        ),
+        )
+        }
         Cmd::Daemon { db, workers, checkpoint_secs } => {
             cmd_campaign::daemon(&db, workers, checkpoint_secs, Arc::new(PhysicsExecutor))
         }
         Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
-        Cmd::Submit { campaign, db } => cmd_campaign::submit(&campaign, &db),
+        Cmd::Submit { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, slurm } => {
+            cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs)
+        }
+        Cmd::Submit { campaign, db, checkpoint_secs, slurm, .. } => {
+            if slurm.is_set() || checkpoint_secs.is_some() {
+                anyhow::bail!("--checkpoint-secs and the Slurm options need `--backend slurm` (a daemon takes its own --checkpoint-secs)");
+            }
+            cmd_campaign::submit(&campaign, &db)
+        }
+        Cmd::Worker { run_dir, job, checkpoint_secs, slurm_task } => {
+            cmd_slurm::worker(&run_dir, &job, checkpoint_secs, slurm_task, Arc::new(PhysicsExecutor))
+        }
         Cmd::Status { db, format } => cmd_campaign::status(&db, format),
         Cmd::Cancel { db, job } => cmd_campaign::cancel(&db, &job),
         Cmd::Query { db, what } => match what {

@@ -9,8 +9,8 @@
 //! directory. A crash leaves either the old set of files or the new one, never a half file
 //! under a final name (a torn `.tmp` is ignored and cleaned up).
 
-use std::fs::{self, File};
-use std::io::{self, Write};
+use std::fs;
+use std::io;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"DISCOCKP";
@@ -111,15 +111,8 @@ impl CheckpointDir {
         let dir = self.job_dir(job);
         fs::create_dir_all(&dir).map_err(io_err(&dir))?;
         let path = dir.join(format!("{cycle:012}.ckpt"));
-        let tmp = dir.join(format!("{cycle:012}.ckpt.tmp"));
         let image = Self::encode(job, cycle, payload);
-        {
-            let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-            f.write_all(&image).map_err(io_err(&tmp))?;
-            f.sync_all().map_err(io_err(&tmp))?;
-        }
-        fs::rename(&tmp, &path).map_err(io_err(&path))?;
-        File::open(&dir).and_then(|d| d.sync_all()).map_err(io_err(&dir))?;
+        crate::atomic_file::write_atomic(&path, &image).map_err(io_err(&path))?;
         let crc = u32::from_le_bytes(image[image.len() - 4..].try_into().unwrap_or([0; 4]));
         self.prune(job)?;
         Ok(CheckpointMeta { job: job.to_string(), cycle, path, crc, bytes: image.len() as u64 })

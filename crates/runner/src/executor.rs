@@ -91,3 +91,11 @@ pub trait JobSink {
         make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
     ) -> Result<Vec<u8>, JobError>;
 }
+
+/// The text of a caught executor panic (`std::panic::catch_unwind`'s payload).
+pub fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "unknown panic".into())
+}

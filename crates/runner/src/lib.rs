@@ -13,23 +13,33 @@
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
 //!   each); [`query`]: status/results/export;
 //! - [`snapshot`]: configuration snapshots (discs and contact forces) at chosen extracts;
-//! - [`table`]: json/csv/aligned output.
+//! - [`table`]: json/csv/aligned output;
+//! - cluster runs (issue 11): [`rundir`] (the shared run directory), [`segment`] (result
+//!   files a worker writes instead of the database), [`worker`] (`disco worker`), [`ingest`]
+//!   (segments → database, exactly once), [`slurm`] (sbatch scripts, Slurm's CLI, submit and
+//!   follow); [`atomic_file`]: whole-file atomic writes and checksummed framing.
 
+pub mod atomic_file;
 pub mod campaign;
 pub mod checkpoint;
 pub mod execute;
 pub mod executor;
 pub mod fsguard;
 pub mod identity;
+pub mod ingest;
 pub mod query;
 pub mod queue;
 pub mod results;
+pub mod rundir;
 pub mod scheduler;
+pub mod segment;
+pub mod slurm;
 pub mod snapshot;
 pub mod spec;
 pub mod store;
 pub mod summary;
 pub mod table;
+pub mod worker;
 
 pub use campaign::{Campaign, CampaignError};
 pub use execute::PhysicsExecutor;

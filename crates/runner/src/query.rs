@@ -42,15 +42,21 @@ pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
         q = q.bind(c);
     }
     let rows = q.fetch_all(pool).await?;
-    let columns = ["job", "status", "cycle", "cycles_total", "attempts", "error", "test", "load_path"];
+    let mut columns: Vec<String> =
+        ["job", "status", "cycle", "cycles_total", "attempts", "error", "test", "load_path"].iter().map(|s| s.to_string()).collect();
+    let slurm = slurm_view(pool).await?;
+    if slurm.is_some() {
+        columns.extend(["slurm", "slurm_state", "node", "elapsed"].iter().map(|s| s.to_string()));
+    }
     Ok(Table {
-        columns: columns.iter().map(|s| s.to_string()).collect(),
+        columns,
         rows: rows
             .iter()
             .map(|r| {
                 let status: String = r.try_get("status").unwrap_or_default();
-                vec![
-                    opt_text(r, "id"),
+                let id: String = r.try_get("id").unwrap_or_default();
+                let mut row = vec![
+                    Value::String(id.clone()),
                     Value::String(status.clone()),
                     opt_int(r, "cycle"),
                     opt_int(r, "cycles_total"),
@@ -58,10 +64,46 @@ pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
                     if JobStatus::parse(&status) == Some(JobStatus::Failed) { opt_text(r, "error") } else { Value::Null },
                     opt_text(r, "test"),
                     opt_text(r, "load_path"),
-                ]
+                ];
+                if let Some(m) = &slurm {
+                    let cols = m.get(&id).cloned().unwrap_or_default();
+                    row.extend(cols.into_iter().map(|c| c.map(Value::String).unwrap_or(Value::Null)));
+                }
+                row
             })
             .collect(),
     })
+}
+
+/// Slurm's last word on each job's task (`slurm`, `slurm_state`, `node`, `elapsed`), or
+/// `None` when the database never sent a job to Slurm (the columns are then left out).
+async fn slurm_view(pool: &SqlitePool) -> R<Option<std::collections::HashMap<String, [Option<String>; 4]>>> {
+    let t: Option<String> = sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table' AND name = 'slurm_tasks'")
+        .fetch_optional(pool)
+        .await?;
+    if t.is_none() {
+        return Ok(None);
+    }
+    let rows = sqlx::query("SELECT job, slurm_id, state, reason, node, elapsed, requeues FROM slurm_tasks").fetch_all(pool).await?;
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let mut m = std::collections::HashMap::new();
+    for r in rows {
+        let state: Option<String> = r.try_get("state")?;
+        let reason: Option<String> = r.try_get("reason")?;
+        let requeues: i64 = r.try_get("requeues")?;
+        let mut st = state.map(|s| match &reason {
+            Some(x) if s == "PENDING" => format!("{s} ({x})"),
+            _ => s,
+        });
+        if requeues > 0 {
+            st = st.map(|s| format!("{s}, requeued {requeues}x"));
+        }
+        let job: String = r.try_get("job")?;
+        m.insert(job, [r.try_get("slurm_id")?, st, r.try_get("node")?, r.try_get("elapsed")?]);
+    }
+    Ok(Some(m))
 }
 
 /// One row per job: friction angles and steady-state fabric from `job_summaries`.

@@ -142,7 +142,8 @@ pub async fn claim(
     campaign: Option<&str>,
     now: i64,
 ) -> R<Option<Claimed>> {
-    // Dead owners that used up their attempts: the job keeps killing its process.
+    // Dead owners that used up their attempts: the job keeps killing its process. (Queued and
+    // interrupted jobs with an owner are held by a Slurm task or a submission: not ours.)
     let filter = if campaign.is_some() { IN_CAMPAIGN } else { "" };
     let sql = format!(
         "UPDATE jobs SET status = 'failed', lease_owner = NULL, updated_at = ?1,
@@ -158,7 +159,7 @@ pub async fn claim(
 
     let sql = format!(
         "SELECT id, spec, attempts FROM jobs
-         WHERE (status IN ('queued', 'interrupted') OR (status = 'running' AND lease_expires < ?)){filter}
+         WHERE ((status IN ('queued', 'interrupted') AND lease_owner IS NULL) OR (status = 'running' AND lease_expires < ?)){filter}
          ORDER BY seq LIMIT 1"
     );
     let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
@@ -217,24 +218,7 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
     const GUARD: &str = " WHERE id = ? AND lease_owner = ? AND status = 'running'";
     let r = match outcome {
         Outcome::Done { summary: s, cycle } => {
-            sqlx::query(
-                "INSERT OR REPLACE INTO job_summaries (job, phi_max_deg, phi_inf_deg, gamma_inf, e_inf, a_inf,
-                   a_n_inf, a_t_inf, eps_t_from, eps_t_to, cycle_from, cycle_to) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-            )
-            .bind(job)
-            .bind(s.phi_max_deg)
-            .bind(s.phi_inf_deg)
-            .bind(s.gamma_inf)
-            .bind(s.e_inf)
-            .bind(s.a_inf)
-            .bind(s.a_n_inf)
-            .bind(s.a_t_inf)
-            .bind(s.eps_t_from)
-            .bind(s.eps_t_to)
-            .bind(s.cycle_from.map(|c| c as i64))
-            .bind(s.cycle_to.map(|c| c as i64))
-            .execute(&mut *conn)
-            .await?;
+            insert_summary(conn, job, s).await?;
             sqlx::query(sqlx::AssertSqlSafe(format!(
                 "UPDATE jobs SET status = 'done', error = NULL, lease_owner = NULL, lease_expires = NULL,
                    cycle = ?, cycles_total = ?, finished_at = ?, updated_at = ?{GUARD}"
@@ -281,6 +265,29 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
         return Ok(None);
     }
     status_of(conn, job).await
+}
+
+/// A job's summary row (committed with `status = done`).
+async fn insert_summary(conn: &mut SqliteConnection, job: &str, s: &JobSummary) -> R<()> {
+    sqlx::query(
+        "INSERT OR REPLACE INTO job_summaries (job, phi_max_deg, phi_inf_deg, gamma_inf, e_inf, a_inf,
+           a_n_inf, a_t_inf, eps_t_from, eps_t_to, cycle_from, cycle_to) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+    )
+    .bind(job)
+    .bind(s.phi_max_deg)
+    .bind(s.phi_inf_deg)
+    .bind(s.gamma_inf)
+    .bind(s.e_inf)
+    .bind(s.a_inf)
+    .bind(s.a_n_inf)
+    .bind(s.a_t_inf)
+    .bind(s.eps_t_from)
+    .bind(s.eps_t_to)
+    .bind(s.cycle_from.map(|c| c as i64))
+    .bind(s.cycle_to.map(|c| c as i64))
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 /// Cancel a job that has not finished. Returns its previous status, `None` if there is no such
@@ -352,6 +359,153 @@ pub async fn count_by_status(pool: &SqlitePool, campaign: Option<&str>) -> R<std
         out.insert(st, n as u64);
     }
     Ok(out)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Jobs held by Slurm tasks (issue 11). While a task exists the job's `lease_owner` is
+// `slurm:<array>_<task>` with no expiry: local workers never claim it (their claim needs an
+// expired lease or no owner), and only the ingestion of that task's result segments moves it.
+// ---------------------------------------------------------------------------------------------
+
+/// Owner string of a job held by a Slurm task.
+pub fn slurm_owner(slurm_id: &str) -> String {
+    format!("slurm:{slurm_id}")
+}
+
+const SLURM_HELD: &str = " AND lease_owner LIKE 'slurm:%' AND status IN ('queued', 'running', 'interrupted')";
+
+/// Reserve the campaign's runnable jobs (queued or interrupted, nobody holding them) for a
+/// submission, as `owner`. `auto`: skip jobs a user cancelled in Slurm or that were submitted
+/// `max_submits` times already (what a waiting `disco run` resubmits by itself).
+pub async fn slurm_reserve(conn: &mut SqliteConnection, campaign: &str, owner: &str, auto: Option<i64>, now: i64) -> R<u64> {
+    let skip = if auto.is_some() {
+        " AND id NOT IN (SELECT job FROM slurm_tasks WHERE state = 'CANCELLED' OR submits >= ?4)"
+    } else {
+        ""
+    };
+    let sql = format!(
+        "UPDATE jobs SET lease_owner = ?1, lease_expires = NULL, updated_at = ?2
+         WHERE status IN ('queued', 'interrupted') AND lease_owner IS NULL
+           AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?3){skip}"
+    );
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(owner).bind(now).bind(campaign);
+    if let Some(m) = auto {
+        q = q.bind(m);
+    }
+    Ok(q.execute(&mut *conn).await?.rows_affected())
+}
+
+/// Give reserved jobs back (sbatch failed).
+pub async fn slurm_unreserve(conn: &mut SqliteConnection, owner: &str, now: i64) -> R<u64> {
+    Ok(sqlx::query("UPDATE jobs SET lease_owner = NULL, updated_at = ? WHERE lease_owner = ?")
+        .bind(now)
+        .bind(owner)
+        .execute(&mut *conn)
+        .await?
+        .rows_affected())
+}
+
+/// A reserved job now belongs to its task.
+pub async fn slurm_assign(conn: &mut SqliteConnection, job: &str, reserved_by: &str, slurm_id: &str, now: i64) -> R<bool> {
+    let r = sqlx::query("UPDATE jobs SET lease_owner = ?, updated_at = ? WHERE id = ? AND lease_owner = ?")
+        .bind(slurm_owner(slurm_id))
+        .bind(now)
+        .bind(job)
+        .bind(reserved_by)
+        .execute(&mut *conn)
+        .await?;
+    Ok(r.rows_affected() == 1)
+}
+
+/// A worker attempt started (its first result segment was ingested).
+pub async fn slurm_started(conn: &mut SqliteConnection, job: &str, now: i64) -> R<()> {
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "UPDATE jobs SET status = 'running', attempts = attempts + 1, started_at = COALESCE(started_at, ?1),
+           heartbeat = ?1, updated_at = ?1 WHERE id = ?2{SLURM_HELD}"
+    )))
+    .bind(now)
+    .bind(job)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+/// Progress of a running attempt.
+pub async fn slurm_progress(conn: &mut SqliteConnection, job: &str, cycle: u64, cycles_total: u64, now: i64) -> R<()> {
+    sqlx::query(
+        "UPDATE jobs SET cycle = ?, cycles_total = ?, heartbeat = ?, updated_at = ?
+         WHERE id = ? AND status = 'running' AND lease_owner LIKE 'slurm:%'",
+    )
+    .bind(cycle as i64)
+    .bind(cycles_total as i64)
+    .bind(now)
+    .bind(now)
+    .bind(job)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+/// An attempt's outcome. A job cancelled meanwhile stays cancelled (its rows are kept).
+pub async fn slurm_end(conn: &mut SqliteConnection, job: &str, end: &crate::segment::End, now: i64) -> R<()> {
+    use crate::segment::End;
+    let r = match end {
+        End::Done { cycle, .. } => {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = 'done', error = NULL, cycle = ?1, cycles_total = ?1, finished_at = ?2,
+                   updated_at = ?2 WHERE id = ?3{SLURM_HELD}"
+            )))
+            .bind(*cycle as i64)
+            .bind(now)
+            .bind(job)
+            .execute(&mut *conn)
+            .await?
+        }
+        // A task that requeued itself waits in Slurm's queue to run again: `queued`.
+        End::Interrupted { cycle, requeued, .. } => {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = CASE WHEN ?4 THEN 'queued' ELSE 'interrupted' END,
+                   attempts = MAX(attempts - 1, 0), cycle = ?1, updated_at = ?2 WHERE id = ?3{SLURM_HELD}"
+            )))
+            .bind(*cycle as i64)
+            .bind(now)
+            .bind(job)
+            .bind(*requeued)
+            .execute(&mut *conn)
+            .await?
+        }
+        End::Failed { error } => {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "UPDATE jobs SET status = 'failed', error = ?1, finished_at = ?2, updated_at = ?2 WHERE id = ?3{SLURM_HELD}"
+            )))
+            .bind(error)
+            .bind(now)
+            .bind(job)
+            .execute(&mut *conn)
+            .await?
+        }
+    };
+    if let (End::Done { summary, .. }, 1) = (end, r.rows_affected()) {
+        insert_summary(conn, job, summary).await?;
+    }
+    Ok(())
+}
+
+/// The task `owner` ended in Slurm: let go of the job. One still `running` lost its worker
+/// without an outcome (killed, node lost): it is `interrupted` (resumable), with `note`.
+pub async fn slurm_release(conn: &mut SqliteConnection, job: &str, owner: &str, note: &str, now: i64) -> R<()> {
+    sqlx::query(
+        "UPDATE jobs SET status = CASE WHEN status = 'running' THEN 'interrupted' ELSE status END,
+           error = CASE WHEN status = 'running' THEN ? ELSE error END,
+           lease_owner = NULL, lease_expires = NULL, updated_at = ? WHERE id = ? AND lease_owner = ?",
+    )
+    .bind(note)
+    .bind(now)
+    .bind(job)
+    .bind(owner)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 #[cfg(test)]

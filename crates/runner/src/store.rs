@@ -76,6 +76,8 @@ pub(crate) enum Reply {
     Requeued(u64),
     /// [`Op::Flush`]: the first failed fire-and-forget write of the job, if any.
     Flushed(Option<String>),
+    /// [`Op::Slurm`]: the count the request reports (see `ingest::SlurmOp`).
+    Slurm(u64),
 }
 
 /// Write operations; each is applied inside a `BEGIN IMMEDIATE` transaction (extract-like ops
@@ -98,6 +100,8 @@ pub(crate) enum Op {
     /// Expire the leases held by these owners (processes known to be dead).
     ExpireLeases { owners: Vec<String> },
     RetryFailed { campaign: Option<String> },
+    /// Slurm backend: tasks submitted, result segments ingested, Slurm's view (`ingest.rs`).
+    Slurm(Box<crate::ingest::SlurmOp>),
     /// Barrier: replies once everything sent before it is committed, with the first failed
     /// unacknowledged write of `job`.
     Flush { job: Option<String> },
@@ -207,6 +211,15 @@ impl Writer {
     pub fn put_sample_blocking(&self, key: &str, spec: &str, data: Vec<u8>) -> Result<()> {
         let r = self.call_blocking(Op::PutSample { key: key.to_string(), spec: spec.to_string(), data })?;
         expect(r, written)
+    }
+}
+
+impl Writer {
+    /// A Slurm-backend request (`ingest.rs`): the count it reports (jobs reserved, tasks
+    /// recorded, 1 if a segment was ingested and 0 if it had been before, jobs released).
+    pub async fn slurm(&self, op: crate::ingest::SlurmOp) -> Result<u64> {
+        let r = self.call(Op::Slurm(Box::new(op))).await?;
+        expect(r, |r| if let Reply::Slurm(n) = r { Ok(n) } else { Err(r) })
     }
 }
 
@@ -474,16 +487,7 @@ async fn apply(
             queue::heartbeat(conn, job, owner, *cycle, *cycles_total, *lease_ms, now).await?,
         )),
         Op::TrimAfter { job, cycle } => {
-            let c = cycle.map(|c| c as i64).unwrap_or(-1);
-            sqlx::query("DELETE FROM histograms WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
-            sqlx::query("DELETE FROM snapshots WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
-            sqlx::query("DELETE FROM extracts WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
-            sqlx::query("DELETE FROM stages WHERE job = ? AND start_cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
-            sqlx::query("UPDATE stages SET end_cycle = NULL, end_reason = NULL WHERE job = ? AND end_cycle > ?")
-                .bind(job).bind(c).execute(&mut *conn).await?;
-            if cycle.is_none() {
-                sqlx::query("DELETE FROM checkpoints WHERE job = ?").bind(job).execute(&mut *conn).await?;
-            }
+            trim_after(conn, job, *cycle).await?;
             if let Ok(mut f) = failures.lock() {
                 f.remove(job);
             }
@@ -498,54 +502,19 @@ async fn apply(
             Commit(Reply::Written)
         }
         Op::Stage { job, ev } => {
-            sqlx::query(
-                "INSERT INTO stages (job, stage, name, start_cycle, end_cycle, end_reason) VALUES (?,?,?,?,?,?)
-                 ON CONFLICT(job, stage) DO UPDATE SET name = excluded.name,
-                   end_cycle = COALESCE(excluded.end_cycle, stages.end_cycle),
-                   end_reason = COALESCE(excluded.end_reason, stages.end_reason)",
-            )
-            .bind(job)
-            .bind(ev.index as i64)
-            .bind(&ev.name)
-            .bind(ev.start_cycle as i64)
-            .bind(ev.end_cycle.map(|c| c as i64))
-            .bind(&ev.end_reason)
-            .execute(&mut *conn)
-            .await?;
+            upsert_stage(conn, job, ev).await?;
             Commit(Reply::Written)
         }
         Op::Checkpoint { meta } => {
-            sqlx::query("INSERT OR REPLACE INTO checkpoints (job, cycle, path, crc, bytes, created_at) VALUES (?,?,?,?,?,?)")
-                .bind(&meta.job)
-                .bind(meta.cycle as i64)
-                .bind(meta.path.display().to_string())
-                .bind(meta.crc as i64)
-                .bind(meta.bytes as i64)
-                .bind(now)
-                .execute(&mut *conn)
+            record_checkpoint(conn, &meta.job, meta.cycle, &meta.path.display().to_string(), meta.crc, meta.bytes, now)
                 .await?;
-            // Keep metadata in step with the files kept on disk.
-            sqlx::query(
-                "DELETE FROM checkpoints WHERE job = ? AND cycle NOT IN
-                 (SELECT cycle FROM checkpoints WHERE job = ? ORDER BY cycle DESC LIMIT ?)",
-            )
-            .bind(&meta.job)
-            .bind(&meta.job)
-            .bind(crate::checkpoint::KEEP as i64)
-            .execute(&mut *conn)
-            .await?;
             Commit(Reply::Written)
         }
         Op::PutSample { key, spec, data } => {
-            sqlx::query("INSERT OR IGNORE INTO samples (key, spec, data, created_at) VALUES (?,?,?,?)")
-                .bind(key)
-                .bind(spec)
-                .bind(data.as_slice())
-                .bind(now)
-                .execute(&mut *conn)
-                .await?;
+            put_sample(conn, key, spec, data, now).await?;
             Commit(Reply::Written)
         }
+        Op::Slurm(op) => Commit(Reply::Slurm(crate::ingest::apply(conn, op, now).await?)),
         Op::Finish { job, owner, outcome } => {
             match queue::finish(conn, job, owner, outcome, now).await? {
                 Some(st) => Commit(Reply::Finished(Some(st))),
@@ -562,7 +531,94 @@ async fn apply(
     })
 }
 
-async fn insert_extract(
+/// Delete a job's rows after `cycle` (all with `None`): before an attempt resumes from the
+/// checkpoint at `cycle`, rows past it are from a lost future.
+pub(crate) async fn trim_after(conn: &mut SqliteConnection, job: &str, cycle: Option<u64>) -> std::result::Result<(), sqlx::Error> {
+    let c = cycle.map(|c| c as i64).unwrap_or(-1);
+    sqlx::query("DELETE FROM histograms WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+    sqlx::query("DELETE FROM snapshots WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+    sqlx::query("DELETE FROM extracts WHERE job = ? AND cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+    sqlx::query("DELETE FROM stages WHERE job = ? AND start_cycle > ?").bind(job).bind(c).execute(&mut *conn).await?;
+    sqlx::query("UPDATE stages SET end_cycle = NULL, end_reason = NULL WHERE job = ? AND end_cycle > ?")
+        .bind(job)
+        .bind(c)
+        .execute(&mut *conn)
+        .await?;
+    if cycle.is_none() {
+        sqlx::query("DELETE FROM checkpoints WHERE job = ?").bind(job).execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+/// A stage started (no end yet) or ended: upsert by (job, index), keeping a known end.
+pub(crate) async fn upsert_stage(conn: &mut SqliteConnection, job: &str, ev: &StageEvent) -> std::result::Result<(), sqlx::Error> {
+    sqlx::query(
+        "INSERT INTO stages (job, stage, name, start_cycle, end_cycle, end_reason) VALUES (?,?,?,?,?,?)
+         ON CONFLICT(job, stage) DO UPDATE SET name = excluded.name,
+           end_cycle = COALESCE(excluded.end_cycle, stages.end_cycle),
+           end_reason = COALESCE(excluded.end_reason, stages.end_reason)",
+    )
+    .bind(job)
+    .bind(ev.index as i64)
+    .bind(&ev.name)
+    .bind(ev.start_cycle as i64)
+    .bind(ev.end_cycle.map(|c| c as i64))
+    .bind(&ev.end_reason)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+/// Checkpoint metadata, keeping only the newest [`crate::checkpoint::KEEP`] (as the files).
+pub(crate) async fn record_checkpoint(
+    conn: &mut SqliteConnection,
+    job: &str,
+    cycle: u64,
+    path: &str,
+    crc: u32,
+    bytes: u64,
+    now: i64,
+) -> std::result::Result<(), sqlx::Error> {
+    sqlx::query("INSERT OR REPLACE INTO checkpoints (job, cycle, path, crc, bytes, created_at) VALUES (?,?,?,?,?,?)")
+        .bind(job)
+        .bind(cycle as i64)
+        .bind(path)
+        .bind(crc as i64)
+        .bind(bytes as i64)
+        .bind(now)
+        .execute(&mut *conn)
+        .await?;
+    sqlx::query(
+        "DELETE FROM checkpoints WHERE job = ? AND cycle NOT IN
+         (SELECT cycle FROM checkpoints WHERE job = ? ORDER BY cycle DESC LIMIT ?)",
+    )
+    .bind(job)
+    .bind(job)
+    .bind(crate::checkpoint::KEEP as i64)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+/// Store a prepared sample (the first one stored under a key stays).
+pub(crate) async fn put_sample(
+    conn: &mut SqliteConnection,
+    key: &str,
+    spec: &str,
+    data: &[u8],
+    now: i64,
+) -> std::result::Result<(), sqlx::Error> {
+    sqlx::query("INSERT OR IGNORE INTO samples (key, spec, data, created_at) VALUES (?,?,?,?)")
+        .bind(key)
+        .bind(spec)
+        .bind(data)
+        .bind(now)
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
+}
+
+pub(crate) async fn insert_extract(
     conn: &mut SqliteConnection,
     job: &str,
     e: &Extract,

@@ -42,6 +42,9 @@ pub struct Campaign {
     /// Expanded jobs, in file order (matrices first-to-last, then `[[job]]` rows), duplicates
     /// (same id) removed keeping the first.
     pub jobs: Vec<JobSpec>,
+    /// The `[slurm]` table (resources of the tasks, run directory), if any; not part of any
+    /// job's identity.
+    pub slurm: Option<crate::slurm::config::SlurmTable>,
 }
 
 impl Campaign {
@@ -73,6 +76,9 @@ impl Campaign {
         defaults_table(&ctx, &mut base, "material", MATERIAL_KEYS, &raw.material, &[])?;
         defaults_table(&ctx, &mut base, "extract", EXTRACT_KEYS, &raw.extract, &[])?;
         let radii = raw.sample.get("radii").map(|v| parse_radii(&ctx, v)).transpose()?;
+        if let Some(t) = &raw.slurm {
+            crate::slurm::config::validate(t).map_err(|(span, msg)| ctx.err(span, format!("[slurm]: {msg}")))?;
+        }
 
         // Check every load path once, independent of jobs (unknown `use`, missing end…).
         // Stage values are resolved per job (servo targets depend on σn), but a path no job
@@ -101,6 +107,7 @@ impl Campaign {
             path: path.to_path_buf(),
             source: src.to_string(),
             jobs,
+            slurm: raw.slurm,
         })
     }
 

@@ -26,6 +26,8 @@ pub(super) struct RawFile {
     pub matrix: Vec<Spanned<RawMatrix>>,
     #[serde(default)]
     pub job: Vec<Spanned<BTreeMap<String, Spanned<Value>>>>,
+    /// Resources of Slurm tasks and the run directory (`crate::slurm::config`).
+    pub slurm: Option<crate::slurm::config::SlurmTable>,
 }
 
 #[derive(Deserialize)]

@@ -116,12 +116,7 @@ async fn outcome_of(sh: &Shared, id: &str, ran: Ran, cycle: u64) -> Result<Outco
         Ok(Ok(Err(JobError::Fatal(e)))) => Outcome::Failed { error: e, retry: false },
         Ok(Ok(Err(JobError::Retryable(e)))) => Outcome::Failed { error: e, retry: true },
         Ok(Err(panic)) => {
-            let msg = panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "unknown panic".into());
-            Outcome::Failed { error: format!("executor panicked: {msg}"), retry: true }
+            Outcome::Failed { error: format!("executor panicked: {}", crate::executor::panic_message(&*panic)), retry: true }
         }
         Err(e) => Outcome::Failed { error: format!("executor thread failed: {e}"), retry: true },
     })

@@ -5,7 +5,7 @@ use std::sync::Mutex;
 
 /// Run `f` with its `tracing` output appended to the job's log file (or, if the file cannot
 /// be opened, wherever the process's subscriber sends it).
-pub(super) fn with_job_log<T>(dir: &Path, job: &str, f: impl FnOnce() -> T) -> T {
+pub(crate) fn with_job_log<T>(dir: &Path, job: &str, f: impl FnOnce() -> T) -> T {
     let _ = std::fs::create_dir_all(dir);
     match std::fs::OpenOptions::new().create(true).append(true).open(dir.join(format!("{job}.log"))) {
         Ok(file) => {

@@ -10,7 +10,7 @@
 
 mod attempt;
 mod config;
-mod joblog;
+pub(crate) mod joblog;
 mod lease;
 mod progress;
 mod shared;

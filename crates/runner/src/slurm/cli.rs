@@ -1,0 +1,205 @@
+//! Slurm's own command-line tools, run with `tokio::process`, and the parsing of what they
+//! print: `sbatch --parsable`, `squeue`, `sacct`, `scancel`, `scontrol`. (No maintained Rust
+//! binding exists; the CLI is Slurm's stable interface.)
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use tokio::process::Command;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SlurmError {
+    #[error("could not run `{0}` ({1}): is Slurm installed and on PATH?")]
+    Spawn(String, std::io::Error),
+    #[error("`{cmd}` failed ({status}): {stderr}")]
+    Failed { cmd: String, status: String, stderr: String },
+    #[error("`{0}` printed something unexpected: {1}")]
+    Parse(String, String),
+}
+
+async fn run(cmd: &str, args: &[&str]) -> Result<String, SlurmError> {
+    let line = format!("{cmd} {}", args.join(" "));
+    let out = Command::new(cmd).args(args).output().await.map_err(|e| SlurmError::Spawn(line.clone(), e))?;
+    if !out.status.success() {
+        return Err(SlurmError::Failed {
+            cmd: line,
+            status: out.status.to_string(),
+            stderr: String::from_utf8_lossy(&out.stderr).trim().to_string(),
+        });
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `sbatch --parsable SCRIPT` → the array's job id.
+pub async fn sbatch(script: &Path) -> Result<u64, SlurmError> {
+    let p = script.display().to_string();
+    let out = run("sbatch", &["--parsable", &p]).await?;
+    parse_sbatch(&out).ok_or_else(|| SlurmError::Parse(format!("sbatch --parsable {p}"), out.trim().to_string()))
+}
+
+/// `123` or `123;cluster`.
+pub fn parse_sbatch(out: &str) -> Option<u64> {
+    out.trim().split(';').next()?.trim().parse().ok()
+}
+
+/// `scancel ID…`.
+pub async fn scancel(ids: &[String]) -> Result<(), SlurmError> {
+    let a: Vec<&str> = ids.iter().map(String::as_str).collect();
+    run("scancel", &a).await.map(|_| ())
+}
+
+/// `MaxArraySize` of the cluster (array indices must be below it), from `scontrol show config`.
+pub async fn max_array_size() -> Result<u64, SlurmError> {
+    let out = run("scontrol", &["show", "config"]).await?;
+    Ok(parse_max_array_size(&out).unwrap_or(1001))
+}
+
+pub fn parse_max_array_size(out: &str) -> Option<u64> {
+    out.lines().find_map(|l| {
+        let (k, v) = l.split_once('=')?;
+        (k.trim() == "MaxArraySize").then(|| v.trim().parse().ok()).flatten()
+    })
+}
+
+/// What Slurm says about one array task.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TaskInfo {
+    /// `PENDING`, `RUNNING`, `COMPLETED`, `CANCELLED`, `TIMEOUT`, … (first word only).
+    pub state: String,
+    pub reason: Option<String>,
+    pub node: Option<String>,
+    pub elapsed: Option<String>,
+    /// Earlier runs of the task that ended `REQUEUED` (sacct only).
+    pub requeues: u32,
+}
+
+impl TaskInfo {
+    /// Slurm will not run this task again.
+    pub fn is_final(&self) -> bool {
+        !matches!(
+            self.state.as_str(),
+            "PENDING" | "RUNNING" | "REQUEUED" | "REQUEUE_FED" | "REQUEUE_HOLD" | "RESIZING" | "SUSPENDED" | "COMPLETING"
+                | "CONFIGURING" | "SIGNALING" | "STAGE_OUT" | "STOPPED" | "RESV_DEL_HOLD" | "SPECIAL_EXIT"
+        )
+    }
+}
+
+fn field(x: &str) -> Option<String> {
+    let x = x.trim();
+    (!x.is_empty() && x != "(null)" && x != "None" && x != "None assigned").then(|| x.to_string())
+}
+
+/// `squeue -h -r -o '%i|%T|%r|%N|%M'` lines, keyed by `<array>_<task>`.
+pub fn parse_squeue(out: &str) -> HashMap<String, TaskInfo> {
+    out.lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split('|').collect();
+            if f.len() < 5 {
+                return None;
+            }
+            Some((
+                f[0].trim().to_string(),
+                TaskInfo {
+                    state: f[1].trim().to_string(),
+                    reason: field(f[2]),
+                    node: field(f[3]),
+                    elapsed: field(f[4]),
+                    requeues: 0,
+                },
+            ))
+        })
+        .collect()
+}
+
+/// `sacct -n -P -X -D --format=JobID,State,NodeList,Elapsed` lines (every run of a task,
+/// oldest first): the last one per task is its state, earlier `REQUEUED` ones count.
+pub fn parse_sacct(out: &str) -> HashMap<String, TaskInfo> {
+    let mut m: HashMap<String, TaskInfo> = HashMap::new();
+    for l in out.lines() {
+        let f: Vec<&str> = l.split('|').collect();
+        if f.len() < 4 || f[0].contains('[') {
+            continue; // a pending array's summary line (`12_[0-3]`)
+        }
+        let state = f[1].split_whitespace().next().unwrap_or("").to_string();
+        let e = m.entry(f[0].trim().to_string()).or_default();
+        if e.state == "REQUEUED" {
+            e.requeues += 1;
+        }
+        e.state = state;
+        e.node = field(f[2]);
+        e.elapsed = field(f[3]);
+    }
+    m
+}
+
+/// Slurm's view of array tasks (`<array>_<task>` ids): squeue for live ones, sacct for the
+/// rest. A task neither knows is reported `UNKNOWN` (final): sacct needs accounting, and
+/// squeue forgets a task `MinJobAge` seconds after it ended.
+pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, SlurmError> {
+    let mut arrays: Vec<&str> = ids.iter().filter_map(|i| i.split('_').next()).collect();
+    arrays.sort();
+    arrays.dedup();
+    if arrays.is_empty() {
+        return Ok(HashMap::new());
+    }
+    let list = arrays.join(",");
+    let q = match run("squeue", &["-h", "-r", "-o", "%i|%T|%r|%N|%M", "-j", &list]).await {
+        Ok(out) => out,
+        // Every array already gone from squeue.
+        Err(SlurmError::Failed { stderr, .. }) if stderr.contains("Invalid job id") => String::new(),
+        Err(e) => return Err(e),
+    };
+    let mut live = parse_squeue(&q);
+    // sacct: the state of tasks squeue no longer lists, and every task's earlier requeues.
+    let acct = match run("sacct", &["-n", "-P", "-X", "-D", "--format=JobID,State,NodeList,Elapsed", "-j", &list]).await {
+        Ok(out) => parse_sacct(&out),
+        Err(e) => {
+            tracing::warn!("sacct failed ({e}); tasks squeue no longer lists are reported UNKNOWN");
+            HashMap::new()
+        }
+    };
+    let mut out = HashMap::new();
+    for id in ids {
+        let mut info = match (live.remove(id), acct.get(id)) {
+            (Some(q), Some(a)) if q.is_final() => a.clone(),
+            (Some(q), _) => q,
+            (None, Some(a)) => a.clone(),
+            (None, None) => TaskInfo { state: "UNKNOWN".into(), ..Default::default() },
+        };
+        if let Some(a) = acct.get(id) {
+            info.requeues = info.requeues.max(a.requeues);
+        }
+        out.insert(id.clone(), info);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_slurm_outputs() {
+        assert_eq!(parse_sbatch("4242\n"), Some(4242));
+        assert_eq!(parse_sbatch("17;localci\n"), Some(17));
+        assert_eq!(parse_sbatch("Submitted batch job 3"), None);
+        assert_eq!(parse_max_array_size("AuthType = x\nMaxArraySize            = 1001\n"), Some(1001));
+
+        let q = parse_squeue("1_1|PENDING|BeginTime||0:00\n1_0|RUNNING|None|vm|1:02\n");
+        assert_eq!(q["1_1"].state, "PENDING");
+        assert_eq!(q["1_1"].reason.as_deref(), Some("BeginTime"));
+        assert_eq!(q["1_1"].node, None);
+        assert_eq!(q["1_0"].node.as_deref(), Some("vm"));
+        assert!(!q["1_0"].is_final());
+
+        // As sacct -D prints a task requeued once, a cancelled one and a pending array.
+        let a = parse_sacct(
+            "1_0|REQUEUED|vm|00:00:13\n1_1|CANCELLED by 0|vm|00:00:05\n1_0|COMPLETED|vm|00:00:20\n2_[0-3]|PENDING|None assigned|00:00:00\n",
+        );
+        assert_eq!(a["1_0"].state, "COMPLETED");
+        assert_eq!(a["1_0"].requeues, 1);
+        assert_eq!(a["1_1"].state, "CANCELLED");
+        assert!(a["1_1"].is_final() && a["1_0"].is_final());
+        assert!(!a.contains_key("2_[0-3]"));
+    }
+}
