@@ -4,7 +4,7 @@
 //! A worker attempt `n` writes `results/<n>-<s>.seg` for s = 1, 2, …: segment 1 at the start
 //! (it names the checkpoint the attempt resumed from), one before every checkpoint (the
 //! extracts, histograms and stage events since the last one: the same order rule as the local
-//! sink, so a checkpoint at cycle C implies every extract ≤ C is in a segment) and a last one
+//! sink, so a checkpoint at cycle C implies every extract and snapshot ≤ C is in a segment) and a last one
 //! with the outcome. Each file is written whole ([`crate::atomic_file`]) and checksummed, so a
 //! file under a final name is complete or detectably damaged; a torn `.tmp` is never read.
 //!
