@@ -134,7 +134,8 @@ pub fn parse_sacct(out: &str) -> HashMap<String, TaskInfo> {
 
 /// Slurm's view of array tasks (`<array>_<task>` ids): squeue for live ones, sacct for the
 /// rest. A task neither knows is reported `UNKNOWN` (final): sacct needs accounting, and
-/// squeue forgets a task `MinJobAge` seconds after it ended.
+/// squeue forgets a task `MinJobAge` seconds after it ended. If sacct fails, such a task is
+/// left out of the answer (nothing is known about it yet).
 pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, SlurmError> {
     let mut arrays: Vec<&str> = ids.iter().filter_map(|i| i.split('_').next()).collect();
     arrays.sort();
@@ -151,11 +152,16 @@ pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, Sl
     };
     let mut live = parse_squeue(&q);
     // sacct: the state of tasks squeue no longer lists, and every task's earlier requeues.
-    let acct = match run("sacct", &["-n", "-P", "-X", "-D", "--format=JobID,State,NodeList,Elapsed", "-j", &list]).await {
-        Ok(out) => parse_sacct(&out),
+    // Without accounting (a cluster that has none) a task squeue forgot is UNKNOWN, for good.
+    // A sacct that failed for another reason (slurmdbd busy or restarting) says nothing about
+    // such tasks: they stay out of this answer and are asked about again on the next pass —
+    // taking them for ended would release, and resubmit, a job that a user scancelled.
+    let (acct, answered) = match run("sacct", &["-n", "-P", "-X", "-D", "--format=JobID,State,NodeList,Elapsed", "-j", &list]).await {
+        Ok(out) => (parse_sacct(&out), true),
+        Err(SlurmError::Failed { stderr, .. }) if accounting_disabled(&stderr) => (HashMap::new(), true),
         Err(e) => {
-            tracing::warn!("sacct failed ({e}); tasks squeue no longer lists are reported UNKNOWN");
-            HashMap::new()
+            tracing::warn!("sacct failed ({e}); tasks squeue no longer lists are asked about again later");
+            (HashMap::new(), false)
         }
     };
     let mut out = HashMap::new();
@@ -164,7 +170,8 @@ pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, Sl
             (Some(q), Some(a)) if q.is_final() => a.clone(),
             (Some(q), _) => q,
             (None, Some(a)) => a.clone(),
-            (None, None) => TaskInfo { state: "UNKNOWN".into(), ..Default::default() },
+            (None, None) if answered => TaskInfo { state: "UNKNOWN".into(), ..Default::default() },
+            (None, None) => continue,
         };
         if let Some(a) = acct.get(id) {
             info.requeues = info.requeues.max(a.requeues);
@@ -172,6 +179,11 @@ pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, Sl
         out.insert(id.clone(), info);
     }
     Ok(out)
+}
+
+/// sacct's answer on a cluster without accounting storage.
+fn accounting_disabled(stderr: &str) -> bool {
+    stderr.contains("accounting storage is disabled")
 }
 
 #[cfg(test)]
@@ -201,5 +213,39 @@ mod tests {
         assert_eq!(a["1_1"].state, "CANCELLED");
         assert!(a["1_1"].is_final() && a["1_0"].is_final());
         assert!(!a.contains_key("2_[0-3]"));
+    }
+
+    /// Fake `squeue` (forgot every task) and `sacct` (answers as given) on PATH; nextest runs
+    /// each test in its own process, so PATH is this test's alone.
+    fn states_with(sacct_exit: i32, sacct_out: &str, sacct_err: &str) -> HashMap<String, TaskInfo> {
+        use std::os::unix::fs::PermissionsExt;
+        let d = tempfile::tempdir().unwrap();
+        let put = |name: &str, body: &str| {
+            let p = d.path().join(name);
+            std::fs::write(&p, format!("#!/bin/sh\n{body}\n")).unwrap();
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        };
+        put("squeue", "echo 'slurm_load_jobs error: Invalid job id specified' >&2; exit 1");
+        put("sacct", &format!("printf '{sacct_out}'; printf '{sacct_err}' >&2; exit {sacct_exit}"));
+        let path = format!("{}:{}", d.path().display(), std::env::var("PATH").unwrap_or_default());
+        // SAFETY: set before the runtime starts its threads; this process runs only this test.
+        unsafe { std::env::set_var("PATH", path) };
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(task_states(&["7_0".to_string(), "7_1".to_string()])).unwrap()
+    }
+
+    #[test]
+    fn a_task_squeue_forgot_is_unknown_only_when_sacct_answered() {
+        // sacct answered: the task it lists has its state, the one it does not is UNKNOWN.
+        let m = states_with(0, "7_0|CANCELLED by 0|vm|00:00:05\\n", "");
+        assert_eq!(m["7_0"].state, "CANCELLED");
+        assert_eq!(m["7_1"].state, "UNKNOWN");
+        // No accounting on this cluster: nothing will ever say more than UNKNOWN.
+        let m = states_with(1, "", "sacct: error: Slurm accounting storage is disabled");
+        assert_eq!(m["7_0"].state, "UNKNOWN");
+        // sacct failed (slurmdbd busy): nothing is known yet, so nothing looks ended — a
+        // scancelled task taken for UNKNOWN would be resubmitted by a waiting `disco run`.
+        let m = states_with(1, "", "sacct: error: slurmdbd: Socket timed out");
+        assert!(m.is_empty(), "{m:?}");
     }
 }
