@@ -192,6 +192,10 @@ pub fn submit(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64
 /// (a task that died without a result: node lost, OOM, its worker killed too often).
 pub const MAX_SUBMITS: i64 = 3;
 
+/// How long a waiting `disco run` waits, once no job is held, for Slurm to say that the
+/// remaining tasks ended.
+const TASK_END_WAIT: Duration = Duration::from_secs(60);
+
 /// `disco run CAMPAIGN --db DB --backend slurm`: submit, then follow until every job of the
 /// campaign is finished or stuck; SIGINT stops waiting (the tasks go on).
 pub fn run(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>, retry_failed: bool) -> anyhow::Result<()> {
@@ -209,6 +213,7 @@ pub fn run(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>, 
             });
         }
         let mut last = String::new();
+        let mut tasks_left_since: Option<Instant> = None;
         let counts = loop {
             let rep = backend::follow(&store).await?;
             for w in &rep.warnings {
@@ -232,6 +237,20 @@ pub fn run(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>, 
                 last = line;
             }
             let held = backend::held_jobs(&store.read, &c.name).await?;
+            // A task may outlive its job's record (a cancelled job's worker still
+            // checkpointing): wait until Slurm says it ended, so that status shows its end —
+            // but not for ever if Slurm cannot tell (no accounting, sacct down).
+            let tasks = backend::active_tasks(&store.read, &c.name).await?;
+            if held == 0 && tasks > 0 {
+                let since = *tasks_left_since.get_or_insert_with(Instant::now);
+                if since.elapsed() < TASK_END_WAIT && !stop.load(Ordering::SeqCst) {
+                    tokio::time::sleep(Duration::from_secs(2)).await;
+                    continue;
+                }
+                eprintln!("warning: Slurm has not said that {tasks} tasks ended; not waiting for them any longer");
+            } else {
+                tasks_left_since = None;
+            }
             if held == 0 {
                 // Nothing in Slurm: resubmit what a dead task left behind, or finish.
                 if n("queued") + n("interrupted") > 0 && submit_and_report(&store, &c, &s, Some(MAX_SUBMITS)).await? > 0 {

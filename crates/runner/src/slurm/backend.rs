@@ -137,6 +137,10 @@ fn carry_local_checkpoint(local: &CheckpointDir, shared: &CheckpointDir, job: &s
     }
 }
 
+/// How long an active task may go unlisted by both squeue and sacct before it is taken as
+/// ended (`UNKNOWN`): long beside sacct's lag of seconds, short beside a job.
+const UNSEEN_MS: i64 = 120_000;
+
 /// What one follow pass did.
 #[derive(Debug, Clone, Default)]
 pub struct FollowReport {
@@ -150,16 +154,25 @@ pub struct FollowReport {
 /// active tasks and release the ended ones.
 pub async fn follow(store: &Store) -> Result<FollowReport, StoreError> {
     let mut rep = ingest_all(store).await?;
-    let active: Vec<(String, String)> = sqlx::query_as("SELECT job, slurm_id FROM slurm_tasks WHERE active = 1")
-        .fetch_all(&store.read)
-        .await?;
+    let active: Vec<(String, String, i64)> =
+        sqlx::query_as("SELECT job, slurm_id, COALESCE(seen_at, submitted_at) FROM slurm_tasks WHERE active = 1")
+            .fetch_all(&store.read)
+            .await?;
     if active.is_empty() {
         return Ok(rep);
     }
     let ids: Vec<String> = active.iter().map(|a| a.1.clone()).collect();
     match cli::task_states(&ids).await {
         Ok(mut states) => {
-            let view = active.into_iter().filter_map(|(job, sid)| states.remove(&sid).map(|i| (job, sid, i))).collect();
+            let now = store::now_ms();
+            // A task Slurm has not answered for in UNSEEN_MS is over, as far as anyone can know.
+            let view = active
+                .into_iter()
+                .filter_map(|(job, sid, seen)| match states.remove(&sid) {
+                    Some(i) => Some((job, sid, i)),
+                    None => (now - seen > UNSEEN_MS).then(|| (job, sid, cli::TaskInfo::unknown())),
+                })
+                .collect();
             rep.released = store.writer.slurm(SlurmOp::View { tasks: view }).await?;
             // A task that ended after its results were listed: pick up what it wrote last.
             if rep.released > 0 {
@@ -269,6 +282,17 @@ pub async fn slurm_held_jobs(pool: &SqlitePool, campaign: &str) -> Result<i64, S
     Ok(sqlx::query_scalar(
         "SELECT COUNT(*) FROM jobs WHERE lease_owner LIKE 'slurm:%' AND status IN ('queued', 'running', 'interrupted')
          AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)",
+    )
+    .bind(campaign)
+    .fetch_one(pool)
+    .await?)
+}
+
+/// Tasks of a campaign's jobs that Slurm has not yet said ended (a cancelled job's task may
+/// still be checkpointing).
+pub async fn active_tasks(pool: &SqlitePool, campaign: &str) -> Result<i64, StoreError> {
+    Ok(sqlx::query_scalar(
+        "SELECT COUNT(*) FROM slurm_tasks WHERE active = 1 AND job IN (SELECT job FROM campaign_jobs WHERE campaign = ?)",
     )
     .bind(campaign)
     .fetch_one(pool)

@@ -74,6 +74,11 @@ pub struct TaskInfo {
 }
 
 impl TaskInfo {
+    /// Nobody can tell what became of the task (final).
+    pub fn unknown() -> Self {
+        TaskInfo { state: "UNKNOWN".into(), ..Default::default() }
+    }
+
     /// Slurm will not run this task again.
     pub fn is_final(&self) -> bool {
         !matches!(
@@ -133,9 +138,8 @@ pub fn parse_sacct(out: &str) -> HashMap<String, TaskInfo> {
 }
 
 /// Slurm's view of array tasks (`<array>_<task>` ids): squeue for live ones, sacct for the
-/// rest. A task neither knows is reported `UNKNOWN` (final): sacct needs accounting, and
-/// squeue forgets a task `MinJobAge` seconds after it ended. If sacct fails, such a task is
-/// left out of the answer (nothing is known about it yet).
+/// rest. A task neither knows is left out of the answer, or reported `UNKNOWN` (final) on a
+/// cluster without accounting (squeue forgets a task `MinJobAge` seconds after it ended).
 pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, SlurmError> {
     let mut arrays: Vec<&str> = ids.iter().filter_map(|i| i.split('_').next()).collect();
     arrays.sort();
@@ -153,11 +157,13 @@ pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, Sl
     let mut live = parse_squeue(&q);
     // sacct: the state of tasks squeue no longer lists, and every task's earlier requeues.
     // Without accounting (a cluster that has none) a task squeue forgot is UNKNOWN, for good.
-    // A sacct that failed for another reason (slurmdbd busy or restarting) says nothing about
-    // such tasks: they stay out of this answer and are asked about again on the next pass —
-    // taking them for ended would release, and resubmit, a job that a user scancelled.
-    let (acct, answered) = match run("sacct", &["-n", "-P", "-X", "-D", "--format=JobID,State,NodeList,Elapsed", "-j", &list]).await {
-        Ok(out) => (parse_sacct(&out), true),
+    // Otherwise a task neither lists is left out of the answer and asked about again: sacct
+    // may fail (slurmdbd busy) or not list, for a few seconds, a task squeue just dropped
+    // (seen on a loaded node right after a scancel), and taking such a task for ended would
+    // release, and resubmit, a job that a user scancelled. The caller decides when a task
+    // unseen for long is over (`backend::follow`).
+    let (acct, no_accounting) = match run("sacct", &["-n", "-P", "-X", "-D", "--format=JobID,State,NodeList,Elapsed", "-j", &list]).await {
+        Ok(out) => (parse_sacct(&out), false),
         Err(SlurmError::Failed { stderr, .. }) if accounting_disabled(&stderr) => (HashMap::new(), true),
         Err(e) => {
             tracing::warn!("sacct failed ({e}); tasks squeue no longer lists are asked about again later");
@@ -170,7 +176,7 @@ pub async fn task_states(ids: &[String]) -> Result<HashMap<String, TaskInfo>, Sl
             (Some(q), Some(a)) if q.is_final() => a.clone(),
             (Some(q), _) => q,
             (None, Some(a)) => a.clone(),
-            (None, None) if answered => TaskInfo { state: "UNKNOWN".into(), ..Default::default() },
+            (None, None) if no_accounting => TaskInfo::unknown(),
             (None, None) => continue,
         };
         if let Some(a) = acct.get(id) {
@@ -235,11 +241,12 @@ mod tests {
     }
 
     #[test]
-    fn a_task_squeue_forgot_is_unknown_only_when_sacct_answered() {
-        // sacct answered: the task it lists has its state, the one it does not is UNKNOWN.
+    fn a_task_squeue_forgot_is_unknown_only_without_accounting() {
+        // sacct answered: the task it lists has its state; the one it does not list (a lag
+        // seen right after a scancel) is not known yet — not taken for ended.
         let m = states_with(0, "7_0|CANCELLED by 0|vm|00:00:05\\n", "");
         assert_eq!(m["7_0"].state, "CANCELLED");
-        assert_eq!(m["7_1"].state, "UNKNOWN");
+        assert!(!m.contains_key("7_1"), "{m:?}");
         // No accounting on this cluster: nothing will ever say more than UNKNOWN.
         let m = states_with(1, "", "sacct: error: Slurm accounting storage is disabled");
         assert_eq!(m["7_0"].state, "UNKNOWN");
