@@ -459,115 +459,224 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     ]
 }
 
-/// Make a dense sample (steps 1–3). Fails if the mode-1 approach never reaches its stress;
-/// later stages that hit their cycle limit are reported in [`SampleReport::stage_ends`].
+/// Make a dense sample (steps 1–3) in one call: [`Preparation`] run to its end. Fails if the
+/// mode-1 approach never reaches its stress; later stages that hit their cycle limit are
+/// reported in [`SampleReport::stage_ends`].
 pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
-    let (pos, ty) = place(spec)?;
-    let mut w = World::new(spec.types(0.0), Domain::Open)?;
-    // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
-    let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
-    let mut perm: Vec<usize> = (0..pos.len()).collect();
-    perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
-    for &k in &perm {
-        w.add_disc(pos[k][0], pos[k][1], ty[k]);
-    }
-    w.set_time_step_fraction(spec.time_step_fraction)?;
-    w.set_global_damping(w.damping_of_fraction(spec.damping));
-    let mut app = Apparatus::new(&mut w);
-    let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
-    app.refresh(&mut w);
-    let stages = compaction_stages(spec, w.params.dt);
-    let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
-    let mut run = TestRun::new(w, app, stages, vec![])?;
-    let mut stage_cycles = Vec::new();
-    let mut stage_ends = Vec::new();
-    let mut last = None;
+    let mut p = Preparation::new(spec)?;
     loop {
-        match run.advance(u64::MAX)? {
-            Event::Extract(m) => last = Some(*m),
-            Event::StageDone { stage, reason } => {
-                stage_cycles.push(run.stage_cycles);
-                stage_ends.push(reason);
-                // The frictionless and friction stages may stop at their cycle limit (the
-                // sample is then less settled, which the report shows); the mode-1 approach
-                // must reach its stress.
-                if reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
-                    let m = last.as_ref();
-                    return Err(SampleError::NotConverged {
-                        stage: names[stage].clone(),
-                        cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
-                        what: m.map_or(String::new(), |m| {
-                            format!(
-                                "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
-                                m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
-                            )
-                        }),
-                    });
+        if let Some(s) = p.advance(u64::MAX)? {
+            return Ok(s);
+        }
+    }
+}
+
+/// Re-runs of the last two compaction stages when the relaxed stress is off its target.
+const MAX_ROUNDS: u32 = 4;
+
+/// A sample preparation in progress (step 3 onwards), as a resumable state machine: a runner
+/// advances it a slice of cycles at a time, checkpoints it (it is serde-serialisable) and
+/// stops between slices. Like [`TestRun`], nothing depends on how the cycles are sliced, so a
+/// preparation stopped, stored and restored gives the bit-identical [`Sample`] of
+/// [`prepare`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Preparation {
+    spec: SampleSpec,
+    run: TestRun,
+    /// 0: the compaction stages; k ≥ 1: the k-th re-run of the last two (at most
+    /// [`MAX_ROUNDS`]).
+    round: u32,
+    names: Vec<String>,
+    solid_fraction_geometric: f64,
+    stage_cycles: Vec<u64>,
+    stage_ends: Vec<crate::apparatus::test::EndReason>,
+    /// The latest measurement (the sample's final state once the last round ends).
+    last: Option<Measurement>,
+    /// The last round has ended: [`Preparation::advance`] only hands out the sample.
+    complete: bool,
+}
+
+impl Preparation {
+    /// Placement and geometric pre-compaction (steps 1–2, not sliced: a fraction of a second
+    /// for 1000 discs), and the compaction test ready to run.
+    pub fn new(spec: &SampleSpec) -> Result<Preparation, SampleError> {
+        let (pos, ty) = place(spec)?;
+        let mut w = World::new(spec.types(0.0), Domain::Open)?;
+        // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
+        let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
+        let mut perm: Vec<usize> = (0..pos.len()).collect();
+        perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
+        for &k in &perm {
+            w.add_disc(pos[k][0], pos[k][1], ty[k]);
+        }
+        w.set_time_step_fraction(spec.time_step_fraction)?;
+        w.set_global_damping(w.damping_of_fraction(spec.damping));
+        let mut app = Apparatus::new(&mut w);
+        let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
+        app.refresh(&mut w);
+        let stages = compaction_stages(spec, w.params.dt);
+        let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+        let run = TestRun::new(w, app, stages, vec![])?;
+        Ok(Preparation {
+            spec: spec.clone(),
+            run,
+            round: 0,
+            names,
+            solid_fraction_geometric,
+            stage_cycles: Vec::new(),
+            stage_ends: Vec::new(),
+            last: None,
+            complete: false,
+        })
+    }
+
+    /// Cycles run so far.
+    pub fn cycle(&self) -> u64 {
+        self.run.cycle()
+    }
+
+    /// Where the preparation is, for progress displays: `"2/4 hydrostatic servo (μ = 0)"`,
+    /// or `"re-compaction 1: equilibrium with friction"`.
+    pub fn stage(&self) -> String {
+        let k = self.run.stage.min(self.run.stages.len().saturating_sub(1));
+        let name = self.run.stages.get(k).map_or("", |s| s.name.as_str());
+        if self.round == 0 {
+            format!("{}/{} {name}", k + 1, self.names.len())
+        } else {
+            format!("re-compaction {}: {name}", self.round)
+        }
+    }
+
+    /// Relative deviation of a measured stress from the spec's target.
+    fn off(&self, m: &Measurement) -> f64 {
+        let (sn, k0) = (self.spec.sigma_n, self.spec.k0);
+        (m.stress[0][0] - 2.0 * sn / (1.0 + k0)).abs().max((m.stress[1][1] - 2.0 * k0 * sn / (1.0 + k0)).abs()) / sn.abs()
+    }
+
+    /// Run at most `max_cycles` more cycles: `Some(sample)` when the preparation is complete
+    /// (later calls return it again), `None` when the budget ran out first.
+    pub fn advance(&mut self, max_cycles: u64) -> Result<Option<Sample>, SampleError> {
+        if self.complete {
+            return self.finish().map(Some);
+        }
+        let mut budget = max_cycles;
+        while budget > 0 {
+            let before = self.run.cycle();
+            let ev = self.run.advance(budget)?;
+            budget = budget.saturating_sub(self.run.cycle() - before);
+            match ev {
+                Event::Progress => return Ok(None),
+                Event::Extract(m) => self.last = Some(*m),
+                Event::StageDone { stage, reason } => {
+                    if self.round == 0 {
+                        self.stage_cycles.push(self.run.stage_cycles);
+                    }
+                    self.stage_ends.push(reason);
+                    // The frictionless and friction stages may stop at their cycle limit (the
+                    // sample is then less settled, which the report shows); the mode-1
+                    // approach must reach its stress.
+                    if self.round == 0 && reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
+                        let spec = &self.spec;
+                        return Err(SampleError::NotConverged {
+                            stage: self.names[stage].clone(),
+                            cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
+                            what: self.last.as_ref().map_or(String::new(), |m| {
+                                format!(
+                                    "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
+                                    m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
+                                )
+                            }),
+                        });
+                    }
+                }
+                Event::Finished(_) => {
+                    if self.round > 0 {
+                        self.stage_cycles.push(self.run.stage_cycles);
+                    }
+                    let last = self.last.as_ref().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+                    // A sample still creeping when the friction stage ended loses stress when
+                    // the boundary is frozen (measured: 40% for 4000 discs). Servo and relax
+                    // again until the relaxed stress is within 2% of the target.
+                    if self.round < MAX_ROUNDS && self.off(last) >= 0.02 {
+                        let last_two = compaction_stages(&self.spec, self.run.world.params.dt).split_off(2);
+                        let (w, a) = (self.run.world.clone(), self.run.apparatus.clone());
+                        self.run = TestRun::new(w, a, last_two, vec![])?;
+                        self.round += 1;
+                        continue;
+                    }
+                    self.complete = true;
+                    return self.finish().map(Some);
                 }
             }
-            Event::Finished(_) => break,
-            Event::Progress => {}
         }
+        Ok(None)
     }
-    let mut final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
-    let TestRun { mut world, mut apparatus, .. } = run;
-    // A sample still creeping when the friction stage ended loses stress when the boundary
-    // is frozen (measured: 40% for 4000 discs). Servo and relax again until the relaxed
-    // stress is within 2% of the target (at most 4 more rounds).
-    let last_two = compaction_stages(spec, world.params.dt).split_off(2);
-    let off = |m: &Measurement| {
-        (m.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0))
-            .abs()
-            .max((m.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs())
-            / spec.sigma_n.abs()
-    };
-    for _ in 0..4 {
-        if off(&final_state) < 0.02 {
-            break;
+
+    /// The prepared sample, once the last round has ended.
+    fn finish(&self) -> Result<Sample, SampleError> {
+        let spec = &self.spec;
+        let final_state = self.last.clone().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+        let (world, apparatus) = (self.run.world.clone(), self.run.apparatus.clone());
+        // A sample that never reached its stress is not a sample of the test asked for: fail.
+        if self.off(&final_state) > 0.05 {
+            return Err(SampleError::NotConverged {
+                stage: "relaxation (boundary frozen)".into(),
+                cycles: world.cycle,
+                what: format!(
+                    "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after {MAX_ROUNDS} \
+                     re-compactions (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step \
+                     fraction may help",
+                    final_state.stress[0][0],
+                    final_state.stress[1][1],
+                    100.0 * self.off(&final_state),
+                    spec.sigma_n,
+                    final_state.balance.ratio
+                ),
+            });
         }
-        let mut rerun = TestRun::new(world, apparatus, last_two.clone(), vec![])?;
-        rerun.run_to_end(|e| {
-            if let Event::Extract(m) = e {
-                final_state = (**m).clone();
-            }
-            if let Event::StageDone { reason, .. } = e {
-                stage_ends.push(*reason);
-            }
-        })?;
-        stage_cycles.push(rerun.stage_cycles);
-        TestRun { world, apparatus, .. } = rerun;
+        let p = packing(&world, &apparatus.boundary);
+        let b = &apparatus.boundary;
+        let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
+        let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
+        Ok(Sample {
+            report: SampleReport {
+                e0: p.void_ratio,
+                gamma0: p.gamma,
+                core_stress_ratio,
+                solid_fraction_geometric: self.solid_fraction_geometric,
+                stage_cycles: self.stage_cycles.clone(),
+                stage_ends: self.stage_ends.clone(),
+                final_state,
+            },
+            world,
+            apparatus,
+        })
     }
-    // A sample that never reached its stress is not a sample of the test asked for: fail.
-    if off(&final_state) > 0.05 {
-        return Err(SampleError::NotConverged {
-            stage: "relaxation (boundary frozen)".into(),
-            cycles: world.cycle,
-            what: format!(
-                "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
-                 (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step fraction may help",
-                final_state.stress[0][0],
-                final_state.stress[1][1],
-                100.0 * off(&final_state),
-                spec.sigma_n,
-                final_state.balance.ratio
-            ),
-        });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A preparation advanced in small slices, serialised and restored between every one,
+    /// makes the bit-identical sample of an uninterrupted [`prepare`].
+    #[test]
+    fn a_sliced_and_restored_preparation_equals_prepare() {
+        let sizes = crate::prep::sizes::scaled(&crate::prep::sizes::named("thesis-1000").unwrap(), 60);
+        let spec = SampleSpec::thesis(sizes, 0.5, 5);
+        let whole = prepare(&spec).unwrap();
+        let mut p = Preparation::new(&spec).unwrap();
+        let mut slices = 0;
+        let sliced = loop {
+            let bytes = postcard::to_stdvec(&p).unwrap();
+            p = postcard::from_bytes(&bytes).unwrap();
+            slices += 1;
+            if let Some(s) = p.advance(7_919).unwrap() {
+                break s;
+            }
+        };
+        assert!(slices > 10, "the preparation was cut {slices} times");
+        assert_eq!(postcard::to_stdvec(&sliced).unwrap(), postcard::to_stdvec(&whole).unwrap());
+        assert_eq!(p.advance(1).unwrap().map(|s| s.world.cycle), Some(whole.world.cycle), "done stays done");
     }
-    let p = packing(&world, &apparatus.boundary);
-    let b = &apparatus.boundary;
-    let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
-    let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
-    Ok(Sample {
-        report: SampleReport {
-            e0: p.void_ratio,
-            gamma0: p.gamma,
-            core_stress_ratio,
-            solid_fraction_geometric,
-            stage_cycles,
-            stage_ends,
-            final_state,
-        },
-        world,
-        apparatus,
-    })
 }
