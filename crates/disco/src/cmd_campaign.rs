@@ -1,7 +1,7 @@
 //! Campaign commands (`check`, `run`, `submit`, `daemon`, `status`, `cancel`, `query`,
-//! `export`) as plain functions over `disco_runner`, for `main.rs` to call after parsing
-//! arguments. Each builds its own tokio runtime; results go to stdout (one JSON array for
-//! `--format json`, nothing else), messages to stderr.
+//! `export`, `backup`) as plain functions over `disco_runner`, for `main.rs` to call after
+//! parsing arguments. Each builds its own tokio runtime; results go to stdout (one JSON array
+//! for `--format json`, nothing else), messages to stderr.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -12,8 +12,48 @@ use anyhow::{Context, bail};
 use disco_runner::scheduler::{self, Mode, RunConfig};
 use disco_runner::queue::{self, JobStatus};
 use disco_runner::store::{self, Store};
+use disco_runner::{dbfile, owner};
 use disco_runner::table::{OutFormat, Table};
 use disco_runner::{Campaign, Executor, Fidelity, query};
+
+/// Options of the commands that run a worker pool (`run`, `daemon`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct PoolArgs {
+    /// Parallel jobs (default: the number of cores).
+    #[arg(long, value_parser = parse_workers)]
+    pub workers: Option<usize>,
+    /// Seconds between checkpoints of a running job (default 60; at least 0.01).
+    #[arg(long, value_parser = parse_checkpoint_secs)]
+    pub checkpoint_secs: Option<f64>,
+    /// Seconds a running job's owner may go silent (suspended, hung) before another process
+    /// takes the job over (default 30; at least 1).
+    #[arg(long, value_parser = parse_lease_secs)]
+    pub lease_secs: Option<f64>,
+}
+
+fn parse_workers(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("`{s}` is not a whole number")),
+    }
+}
+
+fn parse_secs(s: &str, min: f64) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= min => Ok(x),
+        Ok(_) => Err(format!("must be a finite number of seconds, at least {min}")),
+        Err(_) => Err(format!("`{s}` is not a number of seconds")),
+    }
+}
+
+pub(crate) fn parse_checkpoint_secs(s: &str) -> Result<f64, String> {
+    parse_secs(s, 0.01)
+}
+
+fn parse_lease_secs(s: &str) -> Result<f64, String> {
+    parse_secs(s, 1.0)
+}
 
 /// Output format of tables (`--format`).
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -59,6 +99,15 @@ pub(crate) fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
         .context("starting the async runtime")
 }
 
+/// Run a worker pool's command to its end without waiting for an executor thread that did
+/// not stop when asked (its job is already left interrupted; the process exit ends it).
+fn run_pool<T>(fut: impl std::future::Future<Output = anyhow::Result<T>>) -> anyhow::Result<T> {
+    let rt = runtime()?;
+    let r = rt.block_on(fut);
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    r
+}
+
 fn print(t: &Table, f: Format) {
     print!("{}", t.render(f.into()));
 }
@@ -73,13 +122,17 @@ pub fn check(path: &Path, format: Format) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn pool_config(workers: Option<usize>, checkpoint_secs: Option<f64>) -> RunConfig {
+fn pool_config(a: &PoolArgs) -> RunConfig {
     let mut cfg = RunConfig::default();
-    if let Some(w) = workers {
-        cfg.workers = w.max(1);
+    if let Some(w) = a.workers {
+        cfg.workers = w;
     }
-    if let Some(s) = checkpoint_secs {
-        cfg.checkpoint_secs = s.max(0.0);
+    if let Some(s) = a.checkpoint_secs {
+        cfg.checkpoint_secs = s;
+    }
+    if let Some(s) = a.lease_secs {
+        cfg.lease = std::time::Duration::from_secs_f64(s);
+        cfg.heartbeat = cfg.heartbeat.min(cfg.lease / 4);
     }
     cfg
 }
@@ -88,20 +141,17 @@ fn pool_config(workers: Option<usize>, checkpoint_secs: Option<f64>) -> RunConfi
 /// to completion in the foreground. Finished jobs are not repeated; interrupted ones resume
 /// from their newest valid checkpoint. SIGINT/SIGTERM: running jobs checkpoint, exit 0.
 /// Errors (non-zero exit) if jobs of the campaign ended `failed`.
-#[allow(clippy::too_many_arguments)]
 pub fn run(
     path: &Path,
     db: &Path,
-    workers: Option<usize>,
+    pool: &PoolArgs,
     fidelity_override: Option<FidelityArg>,
-    checkpoint_secs: Option<f64>,
     retry_failed: bool,
     executor: Arc<dyn Executor>,
 ) -> anyhow::Result<()> {
     // Parse first: nothing is written for an invalid file.
     let c = Campaign::load(path, fidelity_override.map(Into::into))?;
-    let rt = runtime()?;
-    rt.block_on(async move {
+    run_pool(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;
         if retry_failed {
@@ -120,7 +170,7 @@ pub fn run(
                 db.display()
             );
         }
-        let mut cfg = pool_config(workers, checkpoint_secs);
+        let mut cfg = pool_config(pool);
         cfg.campaign = Some(c.name.clone());
         cfg.mode = Mode::UntilDone;
         scheduler::spawn_signal_handler(cfg.stop.clone());
@@ -169,15 +219,10 @@ pub fn submit(path: &Path, db: &Path) -> anyhow::Result<()> {
 
 /// `disco daemon --db DB`: run queued (and interrupted, and orphaned) jobs until
 /// SIGINT/SIGTERM, then checkpoint running jobs, mark them interrupted and exit 0.
-pub fn daemon(
-    db: &Path,
-    workers: Option<usize>,
-    checkpoint_secs: Option<f64>,
-    executor: Arc<dyn Executor>,
-) -> anyhow::Result<()> {
-    runtime()?.block_on(async move {
+pub fn daemon(db: &Path, pool: &PoolArgs, executor: Arc<dyn Executor>) -> anyhow::Result<()> {
+    run_pool(async move {
         let store = Store::open(db).await?;
-        let mut cfg = pool_config(workers, checkpoint_secs);
+        let mut cfg = pool_config(pool);
         cfg.mode = Mode::Daemon { poll: std::time::Duration::from_secs(2) };
         scheduler::spawn_signal_handler(cfg.stop.clone());
         eprintln!("daemon on {} with {} workers (SIGTERM/SIGINT to stop)", db.display(), cfg.workers);
@@ -192,7 +237,8 @@ pub fn daemon(
 }
 
 /// `disco status --db DB`: one row per job (jobs sent to Slurm: their result files ingested
-/// and Slurm's view merged first).
+/// and Slurm's view merged first); on stderr, the database errors the processes working on it
+/// are retrying.
 pub fn status(db: &Path, format: Format) -> anyhow::Result<()> {
     crate::cmd_slurm::follow_if_slurm(db)?;
     runtime()?.block_on(async move {
@@ -200,6 +246,21 @@ pub fn status(db: &Path, format: Format) -> anyhow::Result<()> {
         let t = query::status(&pool, None).await?;
         pool.close().await;
         print(&t, format);
+        for h in owner::live(&store::data_dir(db).join("owners")) {
+            for p in &h.problems {
+                eprintln!(
+                    "warning: disco {} ({}) worker {}: {} has failed {} time{} since {} s ago: {}",
+                    h.mode,
+                    h.owner,
+                    p.worker,
+                    p.what,
+                    p.tries,
+                    if p.tries == 1 { "" } else { "s" },
+                    (store::now_ms() - p.since_ms).max(0) / 1000,
+                    p.error
+                );
+            }
+        }
         Ok(())
     })
 }
@@ -207,7 +268,7 @@ pub fn status(db: &Path, format: Format) -> anyhow::Result<()> {
 /// `disco cancel --db DB JOB` (id, unique id prefix or test name).
 pub fn cancel(db: &Path, job: &str) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
-        let store = Store::open(db).await?;
+        let store = Store::open_existing(db).await?;
         let id = query::resolve_job(&store.read, job).await?;
         let prev = store.writer.cancel(&id).await?;
         let out = match prev {
@@ -280,6 +341,18 @@ pub fn query_snapshot(db: &Path, job: &str, at: Option<u64>, contacts: bool, for
         pool.close().await;
         let s = s?;
         print(&if contacts { s.contacts_table() } else { s.discs_table() }, format);
+        Ok(())
+    })
+}
+
+/// `disco backup --db DB FILE`: a consistent one-file copy.
+pub fn backup(db: &Path, file: &Path) -> anyhow::Result<()> {
+    runtime()?.block_on(async move {
+        let pool = store::open_read_pool(db).await?;
+        let r = dbfile::backup(&pool, file).await;
+        pool.close().await;
+        r?;
+        eprintln!("wrote {}", file.display());
         Ok(())
     })
 }

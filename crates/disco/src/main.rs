@@ -48,14 +48,10 @@ enum Cmd {
         campaign: PathBuf,
         #[arg(long)]
         db: PathBuf,
-        /// Parallel jobs (default: the number of cores).
-        #[arg(long)]
-        workers: Option<usize>,
+        #[command(flatten)]
+        pool: cmd_campaign::PoolArgs,
         #[arg(long, value_enum)]
         fidelity: Option<cmd_campaign::FidelityArg>,
-        /// Seconds between checkpoints of a running job (default 60).
-        #[arg(long)]
-        checkpoint_secs: Option<f64>,
         /// Re-queue the campaign's failed jobs first.
         #[arg(long)]
         retry_failed: bool,
@@ -69,10 +65,8 @@ enum Cmd {
     Daemon {
         #[arg(long)]
         db: PathBuf,
-        #[arg(long)]
-        workers: Option<usize>,
-        #[arg(long)]
-        checkpoint_secs: Option<f64>,
+        #[command(flatten)]
+        pool: cmd_campaign::PoolArgs,
     },
     /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated);
     /// with `--backend slurm`, also hand them to Slurm as array tasks.
@@ -84,7 +78,7 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "local")]
         backend: cmd_slurm::Backend,
         /// Seconds between checkpoints of a running task (Slurm; default 300).
-        #[arg(long)]
+        #[arg(long, value_parser = cmd_campaign::parse_checkpoint_secs)]
         checkpoint_secs: Option<f64>,
         #[command(flatten)]
         slurm: cmd_slurm::SlurmArgs,
@@ -96,7 +90,7 @@ enum Cmd {
         run_dir: PathBuf,
         #[arg(long)]
         job: String,
-        #[arg(long, default_value_t = 300.0)]
+        #[arg(long, default_value_t = 300.0, value_parser = cmd_campaign::parse_checkpoint_secs)]
         checkpoint_secs: f64,
         /// `<array job>_<task>`: requeue this task on Slurm's time-limit warning (SIGUSR1).
         #[arg(long)]
@@ -145,6 +139,14 @@ enum Cmd {
         #[arg(long)]
         db: PathBuf,
         dir: PathBuf,
+    },
+    /// Copy a database into one new file, consistent even while jobs run (results only:
+    /// unfinished jobs in the copy restart from their beginning).
+    Backup {
+        #[arg(long)]
+        db: PathBuf,
+        /// The copy to write (must not exist).
+        file: PathBuf,
     },
     /// Fabric and contact-force anisotropy of a CSV of contact vectors (nx,ny,fn,ft,l[,nz]).
     Fabric {
@@ -275,6 +277,10 @@ enum PlotWhat {
 }
 
 fn main() -> std::process::ExitCode {
+    // Warnings of the libraries (a checkpoint passed over, a database error being retried)
+    // on stderr; `DISCO_LOG=info` (an env-filter) shows more.
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DISCO_LOG").unwrap_or_else(|_| "warn".into());
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(filter).with_target(false).without_time().init();
     // User-facing errors print their chain ("what: why"), never a backtrace, whatever
     // RUST_BACKTRACE says; panics keep theirs.
     match dispatch(Cli::parse()) {
@@ -292,29 +298,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             cmd_bench::run(discs, cycles, threads, seed, format)
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
-        Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, retry_failed, slurm, fidelity, .. } => {
+        Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, pool, retry_failed, slurm, fidelity } => {
             if fidelity.is_some() {
                 anyhow::bail!("--fidelity applies to local runs; for Slurm set `fidelity` in the campaign file");
             }
-            cmd_slurm::run(&campaign, &db, &slurm, checkpoint_secs, retry_failed)
+            if pool.workers.is_some() || pool.lease_secs.is_some() {
+                anyhow::bail!("--workers and --lease-secs apply to local runs (Slurm runs one task per job)");
+            }
+            cmd_slurm::run(&campaign, &db, &slurm, pool.checkpoint_secs, retry_failed)
         }
-        Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed, slurm, .. } => {
+        Cmd::Run { campaign, db, pool, fidelity, retry_failed, slurm, .. } => {
             if slurm.is_set() {
                 anyhow::bail!("the Slurm options need `--backend slurm`");
             }
-            cmd_campaign::run(
-            &campaign,
-            &db,
-            workers,
-            fidelity,
-            checkpoint_secs,
-            retry_failed,
-            Arc::new(PhysicsExecutor),
-        )
+            cmd_campaign::run(&campaign, &db, &pool, fidelity, retry_failed, Arc::new(PhysicsExecutor))
         }
-        Cmd::Daemon { db, workers, checkpoint_secs } => {
-            cmd_campaign::daemon(&db, workers, checkpoint_secs, Arc::new(PhysicsExecutor))
-        }
+        Cmd::Daemon { db, pool } => cmd_campaign::daemon(&db, &pool, Arc::new(PhysicsExecutor)),
         Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
         Cmd::Submit { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, slurm } => {
             cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs)
@@ -355,5 +354,6 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         },
         Cmd::Report { db, campaign, output } => cmd_plot::report(&db, campaign.as_deref(), output.as_deref()),
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
+        Cmd::Backup { db, file } => cmd_campaign::backup(&db, &file),
     }
 }

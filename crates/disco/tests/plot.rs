@@ -88,6 +88,7 @@ mu = [0.5, 1.0]
             checkpoint_every: None,
             lease: Duration::from_secs(30),
             heartbeat: Duration::from_millis(200),
+            stop_grace: Duration::from_secs(10),
             campaign: Some("plots".into()),
             mode: Mode::UntilDone,
             progress: false,

@@ -16,8 +16,10 @@ use std::path::{Path, PathBuf};
 const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// 2: the contact stress (4.16) is averaged over V_in (a run checkpointed under 1 would
 /// resume under a different servo measure, so it restarts instead). 3: the test run holds the
-/// became-dynamic count and no steady-state window (the layout of the state changed).
-const VERSION: u32 = 3;
+/// became-dynamic count and no steady-state window (the layout of the state changed). 4: the
+/// physics executor's state also covers sample preparation (a `Saved` enum, not the loading
+/// state).
+const VERSION: u32 = 4;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 
@@ -27,6 +29,8 @@ pub enum CheckpointError {
     Io(PathBuf, io::Error),
     #[error("checkpoint {}: {}", .0.display(), .1)]
     Invalid(PathBuf, String),
+    #[error("{0}: refusing to use it as a folder name")]
+    BadJobId(String),
 }
 
 /// Where a checkpoint was written.
@@ -54,8 +58,15 @@ impl CheckpointDir {
         CheckpointDir { root: root.into() }
     }
 
-    pub fn job_dir(&self, job: &str) -> PathBuf {
-        self.root.join(job)
+    /// `<root>/<job>`, for a valid job id only ([`crate::spec::check_job_id`]).
+    pub fn job_dir(&self, job: &str) -> Result<PathBuf, CheckpointError> {
+        crate::spec::check_job_id(job).map_err(CheckpointError::BadJobId)?;
+        Ok(self.root.join(job))
+    }
+
+    /// The file of the checkpoint of `job` at `cycle`.
+    pub fn path(&self, job: &str, cycle: u64) -> Result<PathBuf, CheckpointError> {
+        Ok(self.job_dir(job)?.join(format!("{cycle:012}.ckpt")))
     }
 
     /// Encode the file image of a checkpoint.
@@ -108,9 +119,9 @@ impl CheckpointDir {
 
     /// Write a checkpoint atomically and prune all but the newest [`KEEP`].
     pub fn write(&self, job: &str, cycle: u64, payload: &[u8]) -> Result<CheckpointMeta, CheckpointError> {
-        let dir = self.job_dir(job);
+        let dir = self.job_dir(job)?;
         fs::create_dir_all(&dir).map_err(io_err(&dir))?;
-        let path = dir.join(format!("{cycle:012}.ckpt"));
+        let path = self.path(job, cycle)?;
         let image = Self::encode(job, cycle, payload);
         crate::atomic_file::write_atomic(&path, &image).map_err(io_err(&path))?;
         let crc = u32::from_le_bytes(image[image.len() - 4..].try_into().unwrap_or([0; 4]));
@@ -120,7 +131,8 @@ impl CheckpointDir {
 
     /// Checkpoint files of a job, newest (highest cycle) first.
     pub fn list(&self, job: &str) -> Vec<(u64, PathBuf)> {
-        let mut v: Vec<(u64, PathBuf)> = fs::read_dir(self.job_dir(job))
+        let Ok(dir) = self.job_dir(job) else { return Vec::new() };
+        let mut v: Vec<(u64, PathBuf)> = fs::read_dir(dir)
             .into_iter()
             .flatten()
             .flatten()
@@ -142,6 +154,28 @@ impl CheckpointDir {
         Ok(())
     }
 
+    /// Read and verify the checkpoint of `job` at `cycle`: its payload and the file's CRC.
+    pub fn load(&self, job: &str, cycle: u64) -> Result<(Vec<u8>, u32), CheckpointError> {
+        let p = self.path(job, cycle)?;
+        let b = fs::read(&p).map_err(io_err(&p))?;
+        let (j, c, payload) = Self::decode(&b).map_err(|e| CheckpointError::Invalid(p.clone(), e))?;
+        if j != job || c != cycle {
+            return Err(CheckpointError::Invalid(p, format!("it is for job {j} at cycle {c}")));
+        }
+        let crc = u32::from_le_bytes(b[b.len() - 4..].try_into().unwrap_or([0; 4]));
+        Ok((payload, crc))
+    }
+
+    /// Delete the checkpoint files of `job` after `cycle` (all with `None`): an attempt that
+    /// resumes from `cycle` cannot use them, and they would crowd out the older ones kept.
+    pub fn remove_after(&self, job: &str, cycle: Option<u64>) {
+        for (c, p) in self.list(job) {
+            if cycle.is_none_or(|k| c > k) {
+                let _ = fs::remove_file(p);
+            }
+        }
+    }
+
     /// The newest checkpoint that verifies: (cycle, payload). Invalid ones are skipped with a
     /// warning (logged) and left in place for inspection.
     pub fn load_newest_valid(&self, job: &str) -> Option<(u64, Vec<u8>)> {
@@ -159,7 +193,9 @@ impl CheckpointDir {
 
     /// Delete every checkpoint of a job (after it is done, or to restart it from scratch).
     pub fn remove_job(&self, job: &str) {
-        let _ = fs::remove_dir_all(self.job_dir(job));
+        if let Ok(dir) = self.job_dir(job) {
+            let _ = fs::remove_dir_all(dir);
+        }
     }
 }
 
@@ -172,37 +208,37 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let c = CheckpointDir::new(d.path());
         for cyc in [10u64, 20, 30, 40, 50] {
-            c.write("j1", cyc, &cyc.to_le_bytes()).unwrap();
+            c.write("0000000000a1", cyc, &cyc.to_le_bytes()).unwrap();
         }
-        let l = c.list("j1");
+        let l = c.list("0000000000a1");
         assert_eq!(l.iter().map(|x| x.0).collect::<Vec<_>>(), vec![50, 40, 30]);
-        assert_eq!(c.load_newest_valid("j1"), Some((50, 50u64.to_le_bytes().to_vec())));
-        assert_eq!(c.load_newest_valid("nope"), None);
+        assert_eq!(c.load_newest_valid("0000000000a1"), Some((50, 50u64.to_le_bytes().to_vec())));
+        assert_eq!(c.load_newest_valid("00000000000c"), None);
     }
 
     #[test]
     fn truncated_newest_falls_back() {
         let d = tempfile::tempdir().unwrap();
         let c = CheckpointDir::new(d.path());
-        c.write("j", 100, b"state-100").unwrap();
-        let m = c.write("j", 200, b"state-200").unwrap();
+        c.write("00000000000b", 100, b"state-100").unwrap();
+        let m = c.write("00000000000b", 200, b"state-200").unwrap();
         let b = fs::read(&m.path).unwrap();
         fs::write(&m.path, &b[..b.len() - 7]).unwrap();
-        assert_eq!(c.load_newest_valid("j"), Some((100, b"state-100".to_vec())));
+        assert_eq!(c.load_newest_valid("00000000000b"), Some((100, b"state-100".to_vec())));
     }
 
     #[test]
     fn bit_flip_detected() {
         let d = tempfile::tempdir().unwrap();
         let c = CheckpointDir::new(d.path());
-        c.write("j", 1, b"first").unwrap();
-        let m = c.write("j", 2, b"second-state").unwrap();
+        c.write("00000000000b", 1, b"first").unwrap();
+        let m = c.write("00000000000b", 2, b"second-state").unwrap();
         let mut b = fs::read(&m.path).unwrap();
         let k = b.len() - 8;
         b[k] ^= 0x10;
         fs::write(&m.path, &b).unwrap();
         assert!(CheckpointDir::decode(&b).is_err());
-        assert_eq!(c.load_newest_valid("j"), Some((1, b"first".to_vec())));
+        assert_eq!(c.load_newest_valid("00000000000b"), Some((1, b"first".to_vec())));
         // A flipped header bit (the cycle) is caught too.
         let mut b2 = CheckpointDir::encode("j", 7, b"x");
         b2[20] ^= 1;

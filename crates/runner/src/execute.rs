@@ -14,12 +14,18 @@
 //! Determinism: the whole test state (`TestRun`: world, apparatus, stage position, pending
 //! events) plus the extracts kept for the summary is the checkpoint; the test does not depend
 //! on how its cycles are sliced, so a resumed job equals an uninterrupted one bit for bit.
+//! Sample preparation is checkpointed the same way (a [`Preparation`] in progress), so a kill
+//! during it loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
+//!
+//! Progress (`disco status`): phase `preparing` counts the preparation's cycles (its total is
+//! not known in advance: stages end on conditions), phase `loading` counts the test's cycles
+//! from its start against the estimate of its stages.
 
 use serde::{Deserialize, Serialize};
 
 use disco_dem::apparatus::measure::{Measurement, contact_vectors};
 use disco_dem::apparatus::control::BoundaryMotion;
-use disco_dem::prep::sample::{self, Sample};
+use disco_dem::prep::sample::{self, Preparation, Sample};
 use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
 use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
@@ -27,14 +33,17 @@ use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
 use disco_fabric::ContactVector;
 
-use crate::executor::{Executor, JobError, JobSink};
+use crate::executor::{Executor, JobError, JobSink, Phase};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{Fidelity, JobSpec, StageSpec};
 use crate::summary::summarise;
 
-/// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
+/// Cycles per slice between checks of `should_stop`/`wants_checkpoint`, for 1000 discs or
+/// fewer; larger samples take slices of [`SLICE_DISC_CYCLES`] disc-cycles (~0.1–0.2 s), so a
+/// stop is never far away.
 const SLICE: u64 = 500;
+const SLICE_DISC_CYCLES: u64 = 500_000;
 /// Time-step fraction the campaign's per-cycle rates refer to.
 const FRAC_STANDARD: f64 = 0.2;
 /// Default disc density (thesis units).
@@ -66,16 +75,41 @@ impl FidelityPlan {
     }
 }
 
-/// The executor state that is checkpointed.
+/// The test's state that is checkpointed.
 #[derive(Serialize, Deserialize)]
 struct State {
     run: TestRun,
     /// Extracts so far (for the summary at the end).
     extracts: Vec<Extract>,
+    /// Cycle at which the loading (the first stage) started: the sample's age.
+    load_start: u64,
     /// Cycle at which the current stage started.
     stage_start: u64,
     /// Best estimate of the job's total cycles.
     cycles_total: u64,
+}
+
+/// A checkpoint's payload: the preparation of the job's sample in progress, or the test.
+#[derive(Deserialize)]
+enum Saved {
+    Preparing(Box<Preparation>),
+    Loading(Box<State>),
+}
+
+/// [`Saved`] by reference, for writing (the same encoding).
+#[derive(Serialize)]
+enum SavedRef<'a> {
+    Preparing(&'a Preparation),
+    Loading(&'a State),
+}
+
+fn save(s: SavedRef<'_>) -> Result<Vec<u8>, JobError> {
+    postcard::to_stdvec(&s).map_err(fatal)
+}
+
+/// Cycles per slice for a sample of `discs`.
+fn slice_for(discs: usize) -> u64 {
+    (SLICE_DISC_CYCLES / discs.max(1) as u64).clamp(10, SLICE)
 }
 
 /// Runs jobs with the disco DEM engine.
@@ -119,24 +153,60 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 }
 
 /// Prepared sample of a job, shared through the store by jobs with the same
-/// [`JobSpec::sample_key`].
-fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
+/// [`JobSpec::sample_key`]: made in slices between which it checkpoints (resuming `resume`, a
+/// preparation checkpointed before) and stops when asked. A stored sample that does not decode
+/// is made again and replaced.
+fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Preparation>) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = job.sample_key();
-    let bytes = sink.sample(&key, &mut || {
+    let slice = slice_for(spec.sizes.iter().map(|s| s.1).sum());
+    let mut resume = resume;
+    let mut make = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
         let t = std::time::Instant::now();
-        let s = sample::prepare(&spec).map_err(fatal)?;
-        tracing::info!(
-            e0 = s.report.e0,
-            gamma0 = s.report.gamma0,
-            core_stress_ratio = s.report.core_stress_ratio,
-            stage_cycles = ?s.report.stage_cycles,
-            wall_s = t.elapsed().as_secs_f64(),
-            "prepared sample"
-        );
-        postcard::to_stdvec(&s).map_err(fatal)
-    })?;
-    postcard::from_bytes(&bytes).map_err(|e| JobError::Retryable(format!("stored sample is unreadable: {e}")))
+        let mut p = match resume.take() {
+            Some(p) => {
+                tracing::info!(cycle = p.cycle(), "sample preparation resumed from its checkpoint");
+                p
+            }
+            None => {
+                sink.phase(Phase::Preparing, "placing discs");
+                Preparation::new(&spec).map_err(fatal)?
+            }
+        };
+        let c0 = p.cycle();
+        loop {
+            sink.phase(Phase::Preparing, &p.stage());
+            let cycle = p.cycle();
+            if sink.should_stop() {
+                sink.checkpoint(cycle, save(SavedRef::Preparing(&p))?)?;
+                return Err(JobError::Interrupted);
+            }
+            if sink.wants_checkpoint(cycle) {
+                sink.checkpoint(cycle, save(SavedRef::Preparing(&p))?)?;
+            }
+            if let Some(s) = p.advance(slice).map_err(fatal)? {
+                tracing::info!(
+                    e0 = s.report.e0,
+                    gamma0 = s.report.gamma0,
+                    core_stress_ratio = s.report.core_stress_ratio,
+                    stage_cycles = ?s.report.stage_cycles,
+                    cycles = s.world.cycle() - c0,
+                    wall_s = t.elapsed().as_secs_f64(),
+                    "prepared sample"
+                );
+                return postcard::to_stdvec(&s).map_err(fatal);
+            }
+            sink.progress(p.cycle(), 0);
+        }
+    };
+    let bytes = sink.sample(&key, &mut make)?;
+    match postcard::from_bytes(&bytes) {
+        Ok(s) => Ok(s),
+        Err(e) => {
+            let bytes = sink.remake_sample(&key, &e.to_string(), &mut make)?;
+            postcard::from_bytes(&bytes).map_err(|e| fatal(format!("the prepared sample does not decode: {e}")))
+        }
+    }
 }
 
 /// The dem stage for one campaign stage.
@@ -235,11 +305,11 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
     by.min().unwrap_or(20_000).min(st.max_cycles)
 }
 
-fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
+fn new_state(job: &JobSpec, sink: &mut dyn JobSink, prep: Option<Preparation>) -> Result<State, JobError> {
     if job.stages.is_empty() {
         return Err(fatal("the job has no stages"));
     }
-    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink)?;
+    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink, prep)?;
     world.set_friction(job.material.mu);
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
@@ -255,7 +325,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
-    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
+    Ok(State { run, extracts: Vec::new(), load_start: start, stage_start: start, cycles_total: start + cycles_total })
 }
 
 fn opt(x: f64) -> Option<f64> {
@@ -372,15 +442,21 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
 impl Executor for PhysicsExecutor {
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
         let bins = (job.extract.bins as usize).max(1);
-        let mut st: State = match resume {
-            Some(bytes) => {
-                let s: State = postcard::from_bytes(&bytes)
-                    .map_err(|e| JobError::Retryable(format!("checkpoint does not decode: {e}")))?;
+        let saved = match resume {
+            Some(bytes) => Some(postcard::from_bytes::<Saved>(&bytes).map_err(|e| JobError::BadCheckpoint(e.to_string()))?),
+            None => None,
+        };
+        let mut st: State = match saved {
+            Some(Saved::Loading(s)) => {
                 tracing::info!(cycle = s.run.cycle(), "resumed from checkpoint");
-                s
+                *s
             }
-            None => {
-                let s = new_state(job, sink)?;
+            prep => {
+                let prep = match prep {
+                    Some(Saved::Preparing(p)) => Some(*p),
+                    _ => None,
+                };
+                let s = new_state(job, sink, prep)?;
                 sink.stage(StageEvent {
                     index: 0,
                     name: stage_name(&s.run, 0),
@@ -391,20 +467,22 @@ impl Executor for PhysicsExecutor {
                 s
             }
         };
+        let slice = slice_for(st.run.world.discs().len());
+        let n_stages = st.run.stages.len();
         // Wall time of the loading alone (the sample is ready), for the job log.
         let (t0, c0) = (std::time::Instant::now(), st.run.cycle());
         loop {
             let cycle = st.run.cycle();
+            let k = st.run.stage.min(n_stages.saturating_sub(1));
+            sink.phase(Phase::Loading, &format!("{}/{n_stages} {}", k + 1, stage_name(&st.run, k)));
             if sink.should_stop() {
-                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
-                sink.checkpoint(cycle, bytes)?;
+                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
                 return Err(JobError::Interrupted);
             }
             if sink.wants_checkpoint(cycle) {
-                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
-                sink.checkpoint(cycle, bytes)?;
+                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
             }
-            let ev = st.run.advance(SLICE).map_err(fatal)?;
+            let ev = st.run.advance(slice).map_err(fatal)?;
             match ev {
                 Event::Progress => {}
                 Event::Extract(m) => {
@@ -456,10 +534,10 @@ impl Executor for PhysicsExecutor {
             }
             let now = st.run.cycle();
             st.cycles_total = st.cycles_total.max(now);
-            sink.progress(now, st.cycles_total);
+            sink.progress(now - st.load_start, st.cycles_total - st.load_start);
         }
         let now = st.run.cycle();
-        sink.progress(now, now);
+        sink.progress(now - st.load_start, now - st.load_start);
         // (Since this process took the job up, if it resumed one.)
         tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
         Ok(summarise(&st.extracts))

@@ -20,8 +20,14 @@
 //!    `status = done` in one transaction.
 //! 5. `resume` is the payload of the newest valid checkpoint (or `None`: start from scratch).
 //!    A resumed run must produce bit-identical results to an uninterrupted one, so every piece
-//!    of state (RNG included) belongs in the checkpoint.
+//!    of state (RNG included) belongs in the checkpoint. A payload that does not decode is
+//!    answered with [`JobError::BadCheckpoint`]: the runner sets that checkpoint aside and
+//!    calls `execute` again with the next older one (or none).
 //! 6. Use `tracing` freely: on the executor thread it goes to `<DB>.d/logs/<job>.log`.
+//! 7. Say what the job is doing with [`JobSink::phase`] and how far it is with
+//!    [`JobSink::progress`], counted within the phase (`disco status` shows both). Long work
+//!    that is not cycles of a test (sample preparation) checkpoints and polls `should_stop`
+//!    like the test itself, so SIGTERM never waits for it.
 
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::Snapshot;
@@ -41,7 +47,46 @@ pub enum JobError {
     /// A possibly transient failure (I/O…): retried until `max_attempts`, then `failed`.
     #[error("{0}")]
     Retryable(String),
+    /// The `resume` payload given to `execute` does not decode (a format change, a damaged
+    /// file that passed its checksum): the runner resumes from an older checkpoint instead.
+    #[error("checkpoint does not decode: {0}")]
+    BadCheckpoint(String),
 }
+
+/// What a running job is doing: the `phase` column of `disco status`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Phase {
+    /// Claimed; choosing the checkpoint to resume from, nothing reported by the executor yet.
+    Starting,
+    /// Making the prepared sample (placement and compaction).
+    Preparing,
+    /// Running the test's stages.
+    Loading,
+    /// Asked to stop (signal, cancel, lost lease): checkpointing.
+    Stopping,
+}
+
+impl Phase {
+    pub const ALL: [Phase; 4] = [Phase::Starting, Phase::Preparing, Phase::Loading, Phase::Stopping];
+
+    /// The stored and printed name.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Phase::Starting => "starting",
+            Phase::Preparing => "preparing",
+            Phase::Loading => "loading",
+            Phase::Stopping => "stopping",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Phase> {
+        Phase::ALL.into_iter().find(|p| p.as_str() == s)
+    }
+}
+
+/// Makes a prepared sample; it may checkpoint and poll `should_stop` through the sink it is
+/// given (the one [`JobSink::sample`] was called on).
+pub type MakeSample<'a> = dyn FnMut(&mut dyn JobSink) -> Result<Vec<u8>, JobError> + 'a;
 
 /// Runs jobs. Implemented by the physics executor (`execute.rs`) and by test executors.
 pub trait Executor: Send + Sync + 'static {
@@ -69,8 +114,15 @@ pub trait JobSink {
     /// executor can decide (normally: return `JobError::Retryable`).
     fn checkpoint(&mut self, cycle: u64, state: Vec<u8>) -> Result<(), JobError>;
 
-    /// Current cycle and the best estimate of the total (for status, progress bars, ETA).
+    /// Cycles done in the current phase and the best estimate of the phase's total (0:
+    /// unknown), for status, progress bars and ETA.
     fn progress(&mut self, cycle: u64, cycles_total: u64);
+
+    /// The job entered `phase`; `stage` says where in it (e.g. `"2/4 hydrostatic servo"`).
+    /// Cheap: call it whenever the stage may have changed.
+    fn phase(&mut self, phase: Phase, stage: &str) {
+        let _ = (phase, stage);
+    }
 
     /// A stage started (`end_cycle: None`) or ended.
     fn stage(&mut self, ev: StageEvent);
@@ -84,12 +136,12 @@ pub trait JobSink {
 
     /// The prepared sample with `key` (normally `JobSpec::sample_key()`): loaded from the
     /// `samples` table, or made by `make`, stored, and returned. Jobs of one process asking for
-    /// the same key wait for a single `make`.
-    fn sample(
-        &mut self,
-        key: &str,
-        make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
-    ) -> Result<Vec<u8>, JobError>;
+    /// the same key wait for a single `make` (and stop waiting when asked to stop).
+    fn sample(&mut self, key: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError>;
+
+    /// The sample [`JobSink::sample`] returned for `key` does not decode (`why`): make it
+    /// again with `make` and store it in place of the stale one.
+    fn remake_sample(&mut self, key: &str, why: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError>;
 }
 
 /// The text of a caught executor panic (`std::panic::catch_unwind`'s payload).

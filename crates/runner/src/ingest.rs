@@ -140,7 +140,7 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
                         .ok()
                         .and_then(|j| serde_json::to_string(&j.sample).ok())
                         .unwrap_or_default();
-                    store::put_sample(conn, key, &sample, data, now).await?;
+                    store::put_sample(conn, key, &sample, data, false, now).await?;
                 }
             }
             Record::Progress { cycle, cycles_total } => queue::slurm_progress(conn, job, *cycle, *cycles_total, now).await?,

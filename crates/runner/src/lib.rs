@@ -8,8 +8,11 @@
 //! - [`results`]: rows the executor produces ([`results::Extract`], histograms, summary);
 //! - [`executor`]: the [`executor::Executor`] / [`executor::JobSink`] contract;
 //! - [`store`]: the database (one writer task with a typed method per request, read-only
-//!   pool); [`queue`]: job states ([`queue::JobStatus`]) and every SQL statement on `jobs`;
+//!   pool; writes fenced by lease); [`queue`]: job states ([`queue::JobStatus`]), leases and
+//!   every SQL statement on `jobs`; [`dbfile`]: what `--db` may be, schema versions,
+//!   read-only opening, one-file finish and backups;
 //! - [`checkpoint`]: atomic checksummed checkpoint files; [`fsguard`]: no network filesystems;
+//! - [`owner`]: a process working on a database — its lock file (liveness) and health record;
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
 //!   each); [`query`]: status/results/export;
 //! - [`snapshot`]: configuration snapshots (discs and contact forces) at chosen extracts;
@@ -22,11 +25,13 @@
 pub mod atomic_file;
 pub mod campaign;
 pub mod checkpoint;
+pub mod dbfile;
 pub mod execute;
 pub mod executor;
 pub mod fsguard;
 pub mod identity;
 pub mod ingest;
+pub mod owner;
 pub mod query;
 pub mod queue;
 pub mod results;
@@ -43,7 +48,7 @@ pub mod worker;
 
 pub use campaign::{Campaign, CampaignError};
 pub use execute::PhysicsExecutor;
-pub use executor::{Executor, JobError, JobSink};
+pub use executor::{Executor, JobError, JobSink, Phase};
 pub use results::{Extract, Histogram, JobSummary, StageEvent};
 pub use queue::JobStatus;
 pub use snapshot::Snapshot;

@@ -29,11 +29,14 @@ fn scope(campaign: Option<&str>) -> &'static str {
     if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" }
 }
 
-/// `disco status` rows: job, status, cycle, cycles_total, attempts, error (null unless
-/// failed), plus test and load_path for humans.
+/// `disco status` rows: job, status, phase (running jobs: starting, preparing, loading,
+/// stopping), cycle and cycles_total (within the phase; of the loading for a finished job),
+/// attempts, error (null unless failed), plus test, load_path and stage (where in its phase a
+/// running job is) for humans.
 pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
     let sql = format!(
-        "SELECT j.id, j.status, j.cycle, j.cycles_total, j.attempts, j.error, j.test, j.load_path
+        "SELECT j.id, j.status, CASE WHEN j.status = 'running' THEN j.phase END AS phase, j.cycle, j.cycles_total,
+                j.attempts, j.error, j.test, j.load_path, CASE WHEN j.status = 'running' THEN j.stage END AS stage
          FROM jobs j WHERE 1{} ORDER BY j.seq",
         scope(campaign)
     );
@@ -42,8 +45,10 @@ pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
         q = q.bind(c);
     }
     let rows = q.fetch_all(pool).await?;
-    let mut columns: Vec<String> =
-        ["job", "status", "cycle", "cycles_total", "attempts", "error", "test", "load_path"].iter().map(|s| s.to_string()).collect();
+    let mut columns: Vec<String> = ["job", "status", "phase", "cycle", "cycles_total", "attempts", "error", "test", "load_path", "stage"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     let slurm = slurm_view(pool).await?;
     if slurm.is_some() {
         columns.extend(["slurm", "slurm_state", "node", "elapsed"].iter().map(|s| s.to_string()));
@@ -58,12 +63,14 @@ pub async fn status(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
                 let mut row = vec![
                     Value::String(id.clone()),
                     Value::String(status.clone()),
+                    opt_text(r, "phase"),
                     opt_int(r, "cycle"),
                     opt_int(r, "cycles_total"),
                     opt_int(r, "attempts"),
                     if JobStatus::parse(&status) == Some(JobStatus::Failed) { opt_text(r, "error") } else { Value::Null },
                     opt_text(r, "test"),
                     opt_text(r, "load_path"),
+                    opt_text(r, "stage"),
                 ];
                 if let Some(m) = &slurm {
                     let cols = m.get(&id).cloned().unwrap_or_default();

@@ -8,8 +8,17 @@
 //!   └── retryable error (attempts < max) ──┘   lease expired (owner died) ──claim──▶ running
 //! ```
 //! A claim selects and updates in one `BEGIN IMMEDIATE` transaction, so two processes can
-//! never both take a job. Every later transition is guarded by `lease_owner = me AND status =
-//! 'running'`: a process that lost its lease (or whose job was cancelled) changes nothing.
+//! never both take a job. Each claim increments the job's `epoch` and hands it out in a
+//! [`Lease`]; every later write of the attempt is guarded by `epoch = ours AND status =
+//! 'running'` ([`holds`]): a process that lost its lease (taken over, or the job cancelled)
+//! changes nothing, however late its writes arrive.
+//!
+//! Taking a running job over (migration 0006): only when its owner is known to be gone
+//! (`expire_leases`, from the owner's lock file) or when the claimer has seen the job's `beat`
+//! unchanged for a whole lease on its own monotonic clock (the `stale` list of [`claim`]).
+//! `lease_expires` is written for people reading the table, never compared across processes;
+//! a running job without one (held by something that does not heartbeat here, such as a
+//! cluster task) is never taken over by staleness.
 //! States are stored as the lower-case names of [`JobStatus`] (the `CHECK` of
 //! `migrations/0001_init.sql`); the SQL below spells them out as literals.
 
@@ -68,19 +77,41 @@ impl std::fmt::Display for JobStatus {
     }
 }
 
+/// One claim of a job: the fence every write of the attempt carries.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Lease {
+    pub job: String,
+    /// The job's `epoch` set by this claim.
+    pub epoch: i64,
+}
+
 /// A job handed to a worker by [`claim`].
 #[derive(Debug, Clone)]
 pub struct Claimed {
     pub id: String,
     pub spec_json: String,
     pub attempts: i64,
+    pub lease: Lease,
+}
+
+/// Progress of a running attempt, published with each heartbeat.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// `None` until the executor reports (shown as `starting`).
+    pub phase: Option<crate::executor::Phase>,
+    pub stage: String,
+    /// Cycles within the phase, and the phase's estimated total (`None`: unknown).
+    pub cycle: u64,
+    pub cycles_total: Option<u64>,
 }
 
 /// How an attempt ended, for [`finish`].
 #[derive(Debug, Clone)]
 pub enum Outcome {
     Done { summary: JobSummary, cycle: u64 },
-    Interrupted { cycle: u64 },
+    /// Stopped after a checkpoint (or abandoned when it did not stop in time); not a failed
+    /// attempt.
+    Interrupted,
     Failed { error: String, retry: bool },
 }
 
@@ -135,34 +166,45 @@ pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u6
 
 const IN_CAMPAIGN: &str = " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)";
 
+/// A running job another process may take over: owner gone (`lease_owner IS NULL`), or its
+/// `beat` one the claimer saw unchanged for a lease (`?1`: a JSON array of `[id, beat]`).
+const TAKEOVER: &str = "status = 'running' AND (lease_owner IS NULL OR EXISTS (SELECT 1 FROM json_each(?1) s
+     WHERE json_extract(s.value, '$[0]') = jobs.id AND json_extract(s.value, '$[1]') = jobs.beat))";
+
+/// Claim the next runnable job (queued, interrupted, or running but taken over — see the module
+/// documentation) for `owner`. `stale`: (job, beat) pairs the caller has seen unchanged for a
+/// whole lease.
 pub async fn claim(
     conn: &mut SqliteConnection,
     owner: &str,
     lease_ms: i64,
     campaign: Option<&str>,
+    stale: &[(String, i64)],
     now: i64,
 ) -> R<Option<Claimed>> {
-    // Dead owners that used up their attempts: the job keeps killing its process. (Queued and
-    // interrupted jobs with an owner are held by a Slurm task or a submission: not ours.)
-    let filter = if campaign.is_some() { IN_CAMPAIGN } else { "" };
+    let stale_json = serde_json::to_string(&stale.iter().map(|(j, b)| serde_json::json!([j, b])).collect::<Vec<_>>())
+        .map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
+    let filter = if campaign.is_some() { " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?3)" } else { "" };
+    // Taken over with no attempt left: the job keeps killing its process without advancing.
+    // (Queued and interrupted jobs with an owner are held by a Slurm task or a submission.)
     let sql = format!(
-        "UPDATE jobs SET status = 'failed', lease_owner = NULL, updated_at = ?1,
-           error = COALESCE(error || '; ', '') || 'process died ' || attempts || ' times while running it (lease expired)'
-         WHERE status = 'running' AND lease_expires < ?1 AND attempts >= max_attempts{}",
-        if campaign.is_some() { " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?2)" } else { "" }
+        "UPDATE jobs SET status = 'failed', lease_owner = NULL, lease_expires = NULL, phase = NULL, updated_at = ?2,
+           finished_at = ?2,
+           error = COALESCE(error || '; ', '') || 'its process died ' || attempts || ' times in a row without reaching a new checkpoint'
+         WHERE {TAKEOVER} AND attempts >= max_attempts{filter}"
     );
-    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(&stale_json).bind(now);
     if let Some(c) = campaign {
         q = q.bind(c);
     }
     q.execute(&mut *conn).await?;
 
     let sql = format!(
-        "SELECT id, spec, attempts FROM jobs
-         WHERE ((status IN ('queued', 'interrupted') AND lease_owner IS NULL) OR (status = 'running' AND lease_expires < ?)){filter}
+        "SELECT id, spec, attempts, epoch FROM jobs
+         WHERE ((status IN ('queued', 'interrupted') AND lease_owner IS NULL) OR ({TAKEOVER})){filter}
          ORDER BY seq LIMIT 1"
     );
-    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(now);
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(&stale_json).bind(now);
     if let Some(c) = campaign {
         q = q.bind(c);
     }
@@ -170,84 +212,133 @@ pub async fn claim(
     let id: String = row.try_get("id")?;
     let spec_json: String = row.try_get("spec")?;
     let attempts: i64 = row.try_get::<i64, _>("attempts")? + 1;
+    let epoch: i64 = row.try_get::<i64, _>("epoch")? + 1;
     sqlx::query(
-        "UPDATE jobs SET status = 'running', lease_owner = ?, lease_expires = ?, heartbeat = ?,
-           attempts = ?, started_at = COALESCE(started_at, ?), updated_at = ? WHERE id = ?",
+        "UPDATE jobs SET status = 'running', lease_owner = ?, lease_expires = ?, heartbeat = ?, epoch = ?, beat = 0,
+           attempts = ?, phase = 'starting', stage = NULL, cycle = 0, cycles_total = NULL,
+           started_at = COALESCE(started_at, ?), updated_at = ? WHERE id = ?",
     )
     .bind(owner)
     .bind(now + lease_ms)
     .bind(now)
+    .bind(epoch)
     .bind(attempts)
     .bind(now)
     .bind(now)
     .bind(&id)
     .execute(&mut *conn)
     .await?;
-    Ok(Some(Claimed { id, spec_json, attempts }))
+    Ok(Some(Claimed { lease: Lease { job: id.clone(), epoch }, id, spec_json, attempts }))
 }
 
-/// Extend the lease; false if it is no longer ours (expired and retaken, or cancelled).
-pub async fn heartbeat(
-    conn: &mut SqliteConnection,
-    job: &str,
-    owner: &str,
-    cycle: u64,
-    cycles_total: Option<u64>,
-    lease_ms: i64,
-    now: i64,
-) -> R<bool> {
+/// Whether `lease` still holds: the job is running under this claim.
+pub async fn holds(conn: &mut SqliteConnection, lease: &Lease) -> R<bool> {
+    let n: Option<i64> = sqlx::query_scalar("SELECT 1 FROM jobs WHERE id = ? AND epoch = ? AND status = 'running'")
+        .bind(&lease.job)
+        .bind(lease.epoch)
+        .fetch_optional(&mut *conn)
+        .await?;
+    Ok(n.is_some())
+}
+
+/// Why a write under `lease` was refused (it no longer holds).
+pub async fn refusal(conn: &mut SqliteConnection, lease: &Lease) -> R<String> {
+    let row = sqlx::query("SELECT status, epoch FROM jobs WHERE id = ?").bind(&lease.job).fetch_optional(&mut *conn).await?;
+    Ok(match row {
+        None => format!("job {} is no longer in the database", lease.job),
+        Some(r) => {
+            let (status, epoch): (String, i64) = (r.try_get("status")?, r.try_get("epoch")?);
+            if epoch != lease.epoch {
+                format!("lease lost: job {} was taken over by another process (claim {epoch}, ours {})", lease.job, lease.epoch)
+            } else {
+                format!("job {} is {status}", lease.job)
+            }
+        }
+    })
+}
+
+/// Renew the lease and publish progress; false if the lease no longer holds.
+pub async fn heartbeat(conn: &mut SqliteConnection, lease: &Lease, p: &Progress, lease_ms: i64, now: i64) -> R<bool> {
     let r = sqlx::query(
-        "UPDATE jobs SET heartbeat = ?, lease_expires = ?, cycle = ?, cycles_total = COALESCE(?, cycles_total),
-           updated_at = ? WHERE id = ? AND lease_owner = ? AND status = 'running'",
+        "UPDATE jobs SET heartbeat = ?, lease_expires = ?, beat = beat + 1, phase = ?, stage = ?, cycle = ?,
+           cycles_total = ?, updated_at = ? WHERE id = ? AND epoch = ? AND status = 'running'",
     )
     .bind(now)
     .bind(now + lease_ms)
-    .bind(cycle as i64)
-    .bind(cycles_total.map(|c| c as i64))
+    .bind(p.phase.map_or("starting", |p| p.as_str()))
+    .bind((!p.stage.is_empty()).then_some(&p.stage))
+    .bind(p.cycle as i64)
+    .bind(p.cycles_total.map(|c| c as i64))
     .bind(now)
-    .bind(job)
-    .bind(owner)
+    .bind(&lease.job)
+    .bind(lease.epoch)
     .execute(&mut *conn)
     .await?;
     Ok(r.rows_affected() == 1)
 }
 
+/// The attempt resumes from the checkpoint at `cycle` (`None`: from the start).
+pub async fn resumed_from(conn: &mut SqliteConnection, lease: &Lease, cycle: Option<u64>) -> R<()> {
+    sqlx::query("UPDATE jobs SET resume_cycle = ? WHERE id = ? AND epoch = ?")
+        .bind(cycle.map(|c| c as i64))
+        .bind(&lease.job)
+        .bind(lease.epoch)
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
+}
+
+/// A checkpoint at `cycle` was recorded: past the attempt's resume point it is progress, and
+/// the attempt becomes the first of a new run of attempts.
+pub async fn checkpointed(conn: &mut SqliteConnection, lease: &Lease, cycle: u64) -> R<()> {
+    sqlx::query("UPDATE jobs SET attempts = 1 WHERE id = ? AND epoch = ? AND ? > COALESCE(resume_cycle, -1)")
+        .bind(&lease.job)
+        .bind(lease.epoch)
+        .bind(cycle as i64)
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
+}
+
 /// End an attempt. Returns the job's new status, or `None` (and the caller rolls back) if
-/// the lease is not ours.
-pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome: &Outcome, now: i64) -> R<Option<JobStatus>> {
-    const GUARD: &str = " WHERE id = ? AND lease_owner = ? AND status = 'running'";
+/// the lease no longer holds.
+pub async fn finish(conn: &mut SqliteConnection, lease: &Lease, outcome: &Outcome, now: i64) -> R<Option<JobStatus>> {
+    const GUARD: &str = " WHERE id = ? AND epoch = ? AND status = 'running'";
+    let (job, epoch) = (lease.job.as_str(), lease.epoch);
+    if !holds(conn, lease).await? {
+        return Ok(None);
+    }
     let r = match outcome {
         Outcome::Done { summary: s, cycle } => {
             insert_summary(conn, job, s).await?;
             sqlx::query(sqlx::AssertSqlSafe(format!(
-                "UPDATE jobs SET status = 'done', error = NULL, lease_owner = NULL, lease_expires = NULL,
-                   cycle = ?, cycles_total = ?, finished_at = ?, updated_at = ?{GUARD}"
+                "UPDATE jobs SET status = 'done', error = NULL, lease_owner = NULL, lease_expires = NULL, phase = NULL,
+                   stage = NULL, cycle = ?, cycles_total = ?, finished_at = ?, updated_at = ?{GUARD}"
             )))
             .bind(*cycle as i64)
             .bind(*cycle as i64)
             .bind(now)
             .bind(now)
             .bind(job)
-            .bind(owner)
+            .bind(epoch)
             .execute(&mut *conn)
             .await?
         }
-        Outcome::Interrupted { cycle } => {
+        Outcome::Interrupted => {
             sqlx::query(sqlx::AssertSqlSafe(format!(
                 "UPDATE jobs SET status = 'interrupted', attempts = MAX(attempts - 1, 0), lease_owner = NULL,
-                   lease_expires = NULL, cycle = ?, updated_at = ?{GUARD}"
+                   lease_expires = NULL, phase = NULL, updated_at = ?{GUARD}"
             )))
-            .bind(*cycle as i64)
             .bind(now)
             .bind(job)
-            .bind(owner)
+            .bind(epoch)
             .execute(&mut *conn)
             .await?
         }
         Outcome::Failed { error, retry } => {
             sqlx::query(sqlx::AssertSqlSafe(format!(
                 "UPDATE jobs SET status = CASE WHEN ? AND attempts < max_attempts THEN 'queued' ELSE 'failed' END,
-                   error = ?, lease_owner = NULL, lease_expires = NULL,
+                   error = ?, lease_owner = NULL, lease_expires = NULL, phase = NULL,
                    finished_at = CASE WHEN ? AND attempts < max_attempts THEN NULL ELSE ? END, updated_at = ?{GUARD}"
             )))
             .bind(*retry)
@@ -256,7 +347,7 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
             .bind(now)
             .bind(now)
             .bind(job)
-            .bind(owner)
+            .bind(epoch)
             .execute(&mut *conn)
             .await?
         }
@@ -297,7 +388,7 @@ pub async fn cancel(conn: &mut SqliteConnection, job: &str, now: i64) -> R<Optio
     let prev = status_of(conn, job).await?;
     match prev {
         Some(JobStatus::Queued | JobStatus::Running | JobStatus::Interrupted | JobStatus::Failed) => {
-            sqlx::query("UPDATE jobs SET status = 'cancelled', finished_at = ?, updated_at = ? WHERE id = ?")
+            sqlx::query("UPDATE jobs SET status = 'cancelled', phase = NULL, finished_at = ?, updated_at = ? WHERE id = ?")
                 .bind(now)
                 .bind(now)
                 .bind(job)
@@ -323,12 +414,12 @@ pub async fn retry_failed(conn: &mut SqliteConnection, campaign: Option<&str>, n
     Ok(q.execute(&mut *conn).await?.rows_affected())
 }
 
-/// Expire the leases held by `owners` (processes known to be dead), so their jobs can be
-/// claimed at once. Returns how many jobs were freed.
+/// Release the running jobs of `owners` (processes known to be gone): they stay `running`
+/// with no owner, which [`claim`] takes over at once. Returns how many jobs were freed.
 pub async fn expire_leases(conn: &mut SqliteConnection, owners: &[String]) -> R<u64> {
     let mut n = 0;
     for o in owners {
-        n += sqlx::query("UPDATE jobs SET lease_expires = 0 WHERE status = 'running' AND lease_owner = ?")
+        n += sqlx::query("UPDATE jobs SET lease_owner = NULL WHERE status = 'running' AND lease_owner = ?")
             .bind(o)
             .execute(&mut *conn)
             .await?
@@ -342,6 +433,19 @@ pub async fn lease_owners(pool: &SqlitePool) -> R<Vec<String>> {
     sqlx::query_scalar("SELECT DISTINCT lease_owner FROM jobs WHERE status = 'running' AND lease_owner IS NOT NULL")
         .fetch_all(pool)
         .await
+}
+
+/// (job, beat) of the running jobs held by others under a lease that can go stale (read
+/// side): what a claimer times on its own clock.
+pub async fn beats(pool: &SqlitePool, me: &str) -> R<Vec<(String, i64)>> {
+    let rows = sqlx::query(
+        "SELECT id, beat FROM jobs WHERE status = 'running' AND lease_expires IS NOT NULL
+           AND lease_owner IS NOT NULL AND lease_owner != ?",
+    )
+    .bind(me)
+    .fetch_all(pool)
+    .await?;
+    rows.iter().map(|r| Ok((r.try_get("id")?, r.try_get("beat")?))).collect()
 }
 
 /// Jobs of a campaign (or all jobs), by status (read side; statuses with no job are absent).

@@ -27,10 +27,7 @@ pub struct RunDir {
 
 /// A job id is a file name here: refuse anything that could leave the directory.
 pub fn check_job_id(job: &str) -> Result<(), String> {
-    if job.is_empty() || job.len() > 64 || !job.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_') {
-        return Err(format!("`{job}` is not a job id (letters, digits, '-' and '_' only)"));
-    }
-    Ok(())
+    crate::spec::check_job_id(job)
 }
 
 impl RunDir {

@@ -214,6 +214,20 @@ pub struct JobSpec {
 /// `core_stress_ratio`.
 pub const SAMPLE_FORMAT: u32 = 2;
 
+/// Length of a job id: hex digits of [`JobSpec::identity`].
+pub const JOB_ID_LEN: usize = 12;
+
+/// A job id is exactly [`JOB_ID_LEN`] lower-case hex digits. Ids read back from a database
+/// become file names (checkpoint folders, logs) only after this check, so a crafted or
+/// damaged database can never make the runner touch a path outside its side folder.
+pub fn check_job_id(id: &str) -> Result<(), String> {
+    if id.len() == JOB_ID_LEN && id.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
+        Ok(())
+    } else {
+        Err(format!("`{}` is not a job id ({JOB_ID_LEN} hex digits)", id.escape_debug()))
+    }
+}
+
 impl JobSpec {
     /// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation
     /// and provenance, not physics). `test` is included: Table 5.1 has tests (1003, 1011) with
@@ -226,7 +240,7 @@ impl JobSpec {
             m.remove("remarks");
             m.remove("params");
         }
-        crate::identity::hash_hex(&v, 12)
+        crate::identity::hash_hex(&v, JOB_ID_LEN)
     }
 
     /// Key of the prepared sample this job starts from (`samples.key`): a hash of the sample

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::checkpoint::CheckpointDir;
-use crate::executor::{Executor, JobError, JobSink, panic_message};
+use crate::executor::{Executor, JobError, JobSink, MakeSample, panic_message};
 use crate::results::{Extract, Histogram, StageEvent};
 use crate::rundir::RunDir;
 use crate::segment::{self, End, Record, Segment, StopReason};
@@ -170,7 +170,8 @@ async fn run_attempt(
         .write(&results)?;
     tracing::info!(job = %cfg.job, attempt, resume = ?resume_cycle, "worker starting job");
 
-    let live = Arc::new(Live { cycle: AtomicU64::new(resume_cycle.unwrap_or(0)), total: AtomicU64::new(0) });
+    // Progress counts within the executor's phase (as `disco status` shows it).
+    let live = Arc::new(Live { cycle: AtomicU64::new(0), total: AtomicU64::new(0) });
     let done = Arc::new(AtomicBool::new(false));
     let ticker = {
         let (live, done, path) = (live.clone(), done.clone(), cfg.run.progress(&cfg.job));
@@ -238,6 +239,19 @@ async fn run_attempt(
         }
         Ok(Err(JobError::Fatal(e))) => End::Failed { error: e },
         Ok(Err(JobError::Retryable(e))) => return Ok(Attempt::Retry(e)),
+        Ok(Err(JobError::BadCheckpoint(e))) => {
+            // Set the checkpoint aside (kept for inspection as `.bad`): the next try resumes
+            // from an older one.
+            let c = resume_cycle.unwrap_or(0);
+            if let Ok(p) = ckpts.path(&cfg.job, c) {
+                let mut bad = p.clone().into_os_string();
+                bad.push(".bad");
+                let _ = std::fs::rename(&p, bad);
+            }
+            let why = format!("checkpoint at cycle {c} is invalid (it does not decode: {e}): using an older one");
+            tracing::warn!(job = %cfg.job, "{why}");
+            return Ok(Attempt::Retry(why));
+        }
         Err(p) => return Ok(Attempt::Retry(format!("executor panicked: {}", panic_message(&*p)))),
     };
     sink.buffer.push(progress);
@@ -310,9 +324,23 @@ impl FileSink {
     }
 }
 
+impl FileSink {
+    /// A sample just made: into the run directory (over a stale one), and named in the next
+    /// segment.
+    fn store_sample(&mut self, key: &str, data: Vec<u8>) -> Result<Vec<u8>, JobError> {
+        let path = self.run.sample(key);
+        // Jobs of one run sharing a sample may both make it: the same bytes (deterministic),
+        // and the rename keeps the file whole.
+        crate::atomic_file::write_atomic(&path, &CheckpointDir::encode(key, 0, &data))
+            .map_err(|e| JobError::Retryable(format!("storing the sample at {}: {e}", path.display())))?;
+        self.buffer.push(Record::Sample { key: key.to_string() });
+        tracing::info!(key, "prepared sample stored in the run directory");
+        Ok(data)
+    }
+}
+
 impl JobSink for FileSink {
     fn extract(&mut self, e: Extract, h: Vec<Histogram>) {
-        self.live.cycle.fetch_max(e.cycle, Ordering::Relaxed);
         self.buffer.push(Record::Extract(Box::new(e), h));
     }
 
@@ -322,8 +350,8 @@ impl JobSink for FileSink {
 
     fn checkpoint(&mut self, cycle: u64, state: Vec<u8>) -> Result<(), JobError> {
         // Order rule: the rows ≤ cycle are durable before the checkpoint exists.
-        let total = self.live.total.load(Ordering::Relaxed);
-        self.buffer.push(Record::Progress { cycle, cycles_total: total.max(cycle) });
+        let (done, total) = (self.live.cycle.load(Ordering::Relaxed), self.live.total.load(Ordering::Relaxed));
+        self.buffer.push(Record::Progress { cycle: done, cycles_total: total.max(done) });
         self.flush().map_err(|e| JobError::Retryable(format!("writing results failed: {e}")))?;
         let meta = self.ckpts.write(&self.job, cycle, &state).map_err(|e| JobError::Retryable(e.to_string()))?;
         self.buffer.push(Record::Checkpoint {
@@ -334,7 +362,6 @@ impl JobSink for FileSink {
         });
         self.last_ckpt = Instant::now();
         self.new_checkpoint = Some(cycle);
-        self.live.cycle.fetch_max(cycle, Ordering::Relaxed);
         tracing::debug!(cycle, bytes = state.len(), "checkpoint written");
         Ok(())
     }
@@ -356,11 +383,7 @@ impl JobSink for FileSink {
         self.should_stop() || self.last_ckpt.elapsed().as_secs_f64() >= self.checkpoint_secs
     }
 
-    fn sample(
-        &mut self,
-        key: &str,
-        make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
-    ) -> Result<Vec<u8>, JobError> {
+    fn sample(&mut self, key: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
         let path = self.run.sample(key);
         if let Ok(b) = std::fs::read(&path) {
             match CheckpointDir::decode(&b) {
@@ -371,13 +394,13 @@ impl JobSink for FileSink {
                 _ => tracing::warn!(key, "stored sample {} is damaged: making it again", path.display()),
             }
         }
-        let data = make()?;
-        // Jobs of one run sharing a sample may both make it: the same bytes (deterministic),
-        // and the rename keeps the file whole.
-        crate::atomic_file::write_atomic(&path, &CheckpointDir::encode(key, 0, &data))
-            .map_err(|e| JobError::Retryable(format!("storing the sample at {}: {e}", path.display())))?;
-        self.buffer.push(Record::Sample { key: key.to_string() });
-        tracing::info!(key, "prepared sample stored in the run directory");
-        Ok(data)
+        let data = make(self)?;
+        self.store_sample(key, data)
+    }
+
+    fn remake_sample(&mut self, key: &str, why: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
+        tracing::warn!(key, "the stored prepared sample does not decode ({why}): preparing it again to replace it");
+        let data = make(self)?;
+        self.store_sample(key, data)
     }
 }

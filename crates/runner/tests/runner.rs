@@ -11,7 +11,7 @@ use common::{PrngExec, write_campaign};
 use disco_runner::scheduler::{self, Mode, RunConfig};
 use disco_runner::store::{self, Store};
 use disco_runner::table::Table;
-use disco_runner::{query, queue};
+use disco_runner::{Extract, query, queue};
 
 fn cfg(workers: usize) -> RunConfig {
     RunConfig {
@@ -20,6 +20,7 @@ fn cfg(workers: usize) -> RunConfig {
         checkpoint_every: Some(50),
         lease: Duration::from_secs(30),
         heartbeat: Duration::from_millis(200),
+        stop_grace: Duration::from_secs(10),
         campaign: Some("mech".into()),
         mode: Mode::UntilDone,
         progress: false,
@@ -155,41 +156,41 @@ async fn interrupted_job_resumes_bit_identical_even_with_corrupt_newest_checkpoi
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn expired_lease_is_retaken_live_lease_is_not() {
+async fn a_stale_or_orphaned_lease_is_taken_over_and_its_holder_fenced_off() {
     let d = tempfile::tempdir().unwrap();
     let (_, c) = write_campaign(d.path(), "[0.1, 0.2]", 100);
     let db = d.path().join("l.sqlite");
     let s = Store::open(&db).await.unwrap();
     s.submit(&c).await.unwrap();
-    // A "dead" process claimed job 1 with a lease that has already expired; a live one holds
-    // job 2 for a minute.
-    let claim = |owner: &'static str, lease_ms: i64| s.writer.claim(owner, lease_ms, None);
-    let Some(dead) = claim("dead", 300).await.unwrap() else { panic!() };
-    let Some(live) = claim("live", 60_000).await.unwrap() else { panic!() };
-    assert_ne!(dead.id, live.id);
-    let none = claim("early", 60_000).await.unwrap();
-    assert!(none.is_none(), "nothing claimable while both leases are live");
-    tokio::time::sleep(Duration::from_millis(400)).await;
-    // Only the expired one is claimable.
-    let Some(again) = claim("me", 60_000).await.unwrap() else { panic!("expired lease not retaken") };
-    assert_eq!(again.id, dead.id);
-    assert_eq!(again.attempts, 2);
-    let none = claim("me2", 60_000).await.unwrap();
-    assert!(none.is_none(), "a live lease is never taken over");
-    // The dead owner can no longer commit anything.
-    let hb = s.writer.heartbeat(&dead.id, "dead", 5, None, 1000).await.unwrap();
-    assert!(!hb);
-    let fin = s.writer.finish(&dead.id, "dead", queue::Outcome::Done { summary: Default::default(), cycle: 1 }).await.unwrap();
+    // A "stalled" process holds job 1, a live one job 2 (both leases by the clock of now).
+    let claim = |owner: &'static str, stale: Vec<(String, i64)>| s.writer.claim(owner, 60_000, None, stale);
+    let Some(stalled) = claim("stalled", vec![]).await.unwrap() else { panic!() };
+    let Some(live) = claim("live", vec![]).await.unwrap() else { panic!() };
+    assert_ne!(stalled.id, live.id);
+    assert!(claim("early", vec![]).await.unwrap().is_none(), "nothing claimable while both leases hold");
+    // A heartbeat moves `beat`: an observer's stale (id, beat) of before no longer matches.
+    let p = queue::Progress::default();
+    assert!(s.writer.heartbeat(&live.lease, p.clone(), 60_000).await.unwrap());
+    assert!(claim("me", vec![(live.id.clone(), 0)]).await.unwrap().is_none(), "a moving heartbeat is never taken over");
+    // The stalled one's beat was seen unchanged for a lease: taken over, with a new epoch.
+    let Some(again) = claim("me", vec![(stalled.id.clone(), 0)]).await.unwrap() else { panic!("stale lease not taken over") };
+    assert_eq!((again.id.as_str(), again.attempts, again.lease.epoch), (stalled.id.as_str(), 2, 2));
+    // The stalled owner wakes up: nothing it sends is accepted.
+    assert!(!s.writer.heartbeat(&stalled.lease, p.clone(), 60_000).await.unwrap());
+    assert!(s.writer.begin(&stalled.lease, None).await.unwrap().unwrap().contains("taken over"));
+    let (w, l) = (s.writer.clone(), stalled.lease.clone());
+    tokio::task::spawn_blocking(move || w.extract_blocking(&l, Extract { cycle: 10, ..Default::default() }, vec![]).unwrap())
+        .await
+        .unwrap();
+    let refused = s.writer.flush(Some(&stalled.lease)).await.unwrap();
+    assert!(matches!(refused, Some(store::Unstored::Refused(_))), "{refused:?}");
+    assert_eq!(count(&s, "SELECT COUNT(*) FROM extracts").await, 0, "the stale extract was not stored");
+    let fin = s.writer.finish(&stalled.lease, queue::Outcome::Done { summary: Default::default(), cycle: 1 }).await.unwrap();
     assert!(fin.is_none());
     assert_eq!(count(&s, "SELECT COUNT(*) FROM job_summaries").await, 0, "rolled back");
-    s.close().await.unwrap();
-
-    // Time passes: every lease above expires (no one heartbeats them). A pool takes both over
-    // and finishes them.
-    let rw = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display())).await.unwrap();
-    sqlx::query("UPDATE jobs SET lease_expires = 1").execute(&rw).await.unwrap();
-    rw.close().await;
-    let s = Store::open(&db).await.unwrap();
+    // Owners known to be gone (their lock files released): their jobs are taken over at once,
+    // and a pool finishes both.
+    assert_eq!(s.writer.expire_leases(vec!["me".into(), "live".into()]).await.unwrap(), 2);
     let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(2)).await.unwrap();
     assert_eq!(r.done, 2);
     let st = query::status(&s.read, None).await.unwrap();
@@ -266,10 +267,9 @@ async fn failures_retries_cancel() {
     let r = scheduler::run(&s, Arc::new(PrngExec { nap: Duration::ZERO }), cfg(2)).await.unwrap();
     assert_eq!((r.done, r.failed, r.retried), (1, 2, 2));
     let st = query::status(&s.read, None).await.unwrap();
-    let rows: Vec<(String, i64, serde_json::Value)> = st
-        .rows
-        .iter()
-        .map(|r| (r[1].as_str().unwrap().to_string(), r[4].as_i64().unwrap(), r[5].clone()))
+    let (status, attempts, error) = (col(&st, "status"), col(&st, "attempts"), col(&st, "error"));
+    let rows: Vec<(String, i64, serde_json::Value)> = (0..st.rows.len())
+        .map(|i| (status[i].as_str().unwrap().to_string(), attempts[i].as_i64().unwrap(), error[i].clone()))
         .collect();
     assert_eq!(rows[0].0, "done");
     assert_eq!(rows[0].2, serde_json::Value::Null);

@@ -21,9 +21,14 @@ pub struct RunConfig {
     pub checkpoint_secs: f64,
     /// Also checkpoint every this many cycles, if set.
     pub checkpoint_every: Option<u64>,
-    /// A running job whose lease is not renewed for this long is taken up by others.
+    /// A running job whose heartbeat we see unchanged for this long (by our monotonic clock)
+    /// is taken over; our own jobs stop when no heartbeat got through for this long.
     pub lease: Duration,
+    /// Longest time between heartbeats (progress is published at once when the phase changes).
     pub heartbeat: Duration,
+    /// After a stop request, how long a job may take to checkpoint and return before it is
+    /// left `interrupted` at its last checkpoint and the pool ends without it.
+    pub stop_grace: Duration,
     /// Only claim jobs of this campaign.
     pub campaign: Option<String>,
     pub mode: Mode,
@@ -40,7 +45,8 @@ impl Default for RunConfig {
             checkpoint_secs: 60.0,
             checkpoint_every: None,
             lease: Duration::from_secs(30),
-            heartbeat: Duration::from_secs(5),
+            heartbeat: Duration::from_secs(1),
+            stop_grace: Duration::from_secs(15),
             campaign: None,
             mode: Mode::UntilDone,
             progress: std::io::stderr().is_terminal(),
@@ -52,6 +58,13 @@ impl Default for RunConfig {
 impl RunConfig {
     pub(super) fn lease_ms(&self) -> i64 {
         self.lease.as_millis() as i64
+    }
+
+    pub(super) fn mode_name(&self) -> &'static str {
+        match self.mode {
+            Mode::UntilDone => "run",
+            Mode::Daemon { .. } => "daemon",
+        }
     }
 }
 

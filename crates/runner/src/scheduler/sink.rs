@@ -4,12 +4,13 @@
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sqlx::SqlitePool;
 
 use crate::checkpoint::CheckpointDir;
-use crate::executor::{JobError, JobSink};
+use crate::executor::{JobError, JobSink, MakeSample, Phase};
+use crate::queue::{Lease, Progress};
 use crate::results::{Extract, Histogram, StageEvent};
 use crate::snapshot::Snapshot;
 use crate::store::{self, Writer};
@@ -18,15 +19,45 @@ use crate::store::{self, Writer};
 pub(super) struct JobState {
     /// Stop the job (signal, cancel, lost lease).
     pub stop: AtomicBool,
+    /// Cycles within the phase, and the phase's estimated total (0: unknown).
     pub cycle: AtomicU64,
     pub total: AtomicU64,
-    /// The first fire-and-forget write that could not even be queued.
-    pub write_error: Mutex<Option<String>>,
+    /// The phase and where in it; `changed` until the ticker has published it.
+    pub phase: Mutex<(Option<Phase>, String)>,
+    pub changed: AtomicBool,
+    /// A write failed for want of storage (the database or the checkpoint folder): the job
+    /// stops as interrupted, and the worker waits before claiming again.
+    pub storage_error: Mutex<Option<String>>,
 }
 
 impl JobState {
-    pub(super) fn new(cycle: u64) -> JobState {
-        JobState { stop: AtomicBool::new(false), cycle: AtomicU64::new(cycle), total: AtomicU64::new(0), write_error: Mutex::new(None) }
+    pub(super) fn new() -> JobState {
+        JobState {
+            stop: AtomicBool::new(false),
+            cycle: AtomicU64::new(0),
+            total: AtomicU64::new(0),
+            phase: Mutex::new((None, String::new())),
+            changed: AtomicBool::new(true),
+            storage_error: Mutex::new(None),
+        }
+    }
+
+    /// What the ticker publishes; `stopping` once a stop was asked for.
+    pub(super) fn progress(&self) -> Progress {
+        let (phase, stage) = self.phase.lock().map(|g| g.clone()).unwrap_or_default();
+        let total = self.total.load(Ordering::Relaxed);
+        Progress {
+            phase: if self.stop.load(Ordering::SeqCst) { Some(Phase::Stopping) } else { phase },
+            stage,
+            cycle: self.cycle.load(Ordering::Relaxed),
+            cycles_total: (total > 0).then_some(total),
+        }
+    }
+
+    pub(super) fn storage_failed(&self, e: &str) {
+        if let Ok(mut g) = self.storage_error.lock() {
+            g.get_or_insert_with(|| e.to_string());
+        }
     }
 }
 
@@ -36,7 +67,7 @@ pub(super) type SampleLocks = Arc<Mutex<HashMap<String, Arc<Mutex<()>>>>>;
 
 /// The [`JobSink`] given to executors.
 pub(super) struct Sink {
-    pub job: String,
+    pub lease: Lease,
     pub writer: Writer,
     pub read: SqlitePool,
     pub ckpts: CheckpointDir,
@@ -53,41 +84,81 @@ pub(super) struct Sink {
 }
 
 impl Sink {
-    fn note_error(&self, e: impl ToString) {
-        if let Ok(mut g) = self.state.write_error.lock() {
-            g.get_or_insert(e.to_string());
+    /// The lock of sample `key`, waited for while polling for a stop request.
+    fn sample_lock(&self, key: &str) -> Result<Arc<Mutex<()>>, JobError> {
+        let mut m = self.sample_locks.lock().map_err(|_| JobError::Retryable("sample lock poisoned".into()))?;
+        Ok(m.entry(key.to_string()).or_default().clone())
+    }
+
+    fn make_and_store(&mut self, key: &str, make: &mut MakeSample<'_>, replace: bool) -> Result<Vec<u8>, JobError> {
+        let data = make(self)?;
+        if let Err(e) = self.writer.put_sample_blocking(key, &self.sample_spec, data.clone(), replace) {
+            let e = format!("storing the prepared sample failed: {e}");
+            self.state.storage_failed(&e);
+            return Err(JobError::Retryable(e));
+        }
+        tracing::info!(key, replace, "prepared sample stored");
+        Ok(data)
+    }
+}
+
+/// Wait for `lock`, giving up (as an interrupted attempt) when the job is asked to stop.
+fn wait_for<'a>(lock: &'a Mutex<()>, sink: &Sink) -> Result<std::sync::MutexGuard<'a, ()>, JobError> {
+    loop {
+        match lock.try_lock() {
+            Ok(g) => return Ok(g),
+            Err(std::sync::TryLockError::Poisoned(p)) => return Ok(p.into_inner()),
+            Err(std::sync::TryLockError::WouldBlock) => {
+                if sink.should_stop() {
+                    return Err(JobError::Interrupted);
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
         }
     }
 }
 
 impl JobSink for Sink {
     fn extract(&mut self, e: Extract, h: Vec<Histogram>) {
-        self.state.cycle.fetch_max(e.cycle, Ordering::Relaxed);
-        if let Err(err) = self.writer.extract_blocking(&self.job, e, h) {
-            self.note_error(err);
+        if let Err(err) = self.writer.extract_blocking(&self.lease, e, h) {
+            self.state.storage_failed(&err.to_string());
         }
     }
 
     fn snapshot(&mut self, s: Snapshot) {
-        if let Err(err) = self.writer.snapshot_blocking(&self.job, s) {
-            self.note_error(err);
+        if let Err(err) = self.writer.snapshot_blocking(&self.lease, s) {
+            self.state.storage_failed(&err.to_string());
         }
     }
 
     fn checkpoint(&mut self, cycle: u64, state: Vec<u8>) -> Result<(), JobError> {
-        // Ordering rule: extracts ≤ cycle are committed before the checkpoint exists.
-        match self.writer.flush_blocking(Some(&self.job)) {
-            Ok(Some(e)) => return Err(JobError::Retryable(format!("storing extracts failed: {e}"))),
-            Ok(None) => {}
-            Err(e) => return Err(JobError::Retryable(e.to_string())),
+        // Ordering rule: extracts ≤ cycle are committed (and the lease still holds) before
+        // the checkpoint file exists; its record is committed durably after it.
+        let failed = match self.writer.flush_blocking(&self.lease) {
+            Ok(None) => None,
+            Ok(Some(store::Unstored::Refused(why))) => {
+                // Taken over or cancelled: nothing more of this attempt is stored.
+                tracing::warn!("{why}: stopping");
+                self.state.stop.store(true, Ordering::SeqCst);
+                return Err(JobError::Interrupted);
+            }
+            Ok(Some(store::Unstored::Failed(e))) => Some(format!("storing results failed: {e}")),
+            Err(e) => Some(e.to_string()),
+        };
+        if let Some(e) = failed {
+            self.state.storage_failed(&e);
+            return Err(JobError::Retryable(e));
         }
-        let meta = self.ckpts.write(&self.job, cycle, &state).map_err(|e| JobError::Retryable(e.to_string()))?;
-        if let Err(e) = self.writer.checkpoint_blocking(meta) {
-            self.note_error(e);
+        let meta = self.ckpts.write(&self.lease.job, cycle, &state).map_err(|e| {
+            let e = e.to_string();
+            self.state.storage_failed(&e);
+            JobError::Retryable(e)
+        })?;
+        if let Err(e) = self.writer.checkpoint_blocking(&self.lease, meta) {
+            self.state.storage_failed(&e.to_string());
         }
         self.last_ckpt = Instant::now();
         self.last_ckpt_cycle = cycle;
-        self.state.cycle.fetch_max(cycle, Ordering::Relaxed);
         tracing::debug!(cycle, bytes = state.len(), "checkpoint written");
         Ok(())
     }
@@ -97,9 +168,23 @@ impl JobSink for Sink {
         self.state.total.store(cycles_total, Ordering::Relaxed);
     }
 
+    fn phase(&mut self, phase: Phase, stage: &str) {
+        if let Ok(mut g) = self.state.phase.lock()
+            && (g.0 != Some(phase) || g.1 != stage)
+        {
+            if g.0 != Some(phase) {
+                tracing::info!(phase = phase.as_str(), "phase");
+                self.state.cycle.store(0, Ordering::Relaxed);
+                self.state.total.store(0, Ordering::Relaxed);
+            }
+            *g = (Some(phase), stage.to_string());
+            self.state.changed.store(true, Ordering::SeqCst);
+        }
+    }
+
     fn stage(&mut self, ev: StageEvent) {
-        if let Err(e) = self.writer.stage_blocking(&self.job, ev) {
-            self.note_error(e);
+        if let Err(e) = self.writer.stage_blocking(&self.lease, ev) {
+            self.state.storage_failed(&e.to_string());
         }
     }
 
@@ -113,16 +198,9 @@ impl JobSink for Sink {
             || self.checkpoint_every.is_some_and(|k| cycle >= self.last_ckpt_cycle + k)
     }
 
-    fn sample(
-        &mut self,
-        key: &str,
-        make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
-    ) -> Result<Vec<u8>, JobError> {
-        let lock = {
-            let mut m = self.sample_locks.lock().map_err(|_| JobError::Retryable("sample lock poisoned".into()))?;
-            m.entry(key.to_string()).or_default().clone()
-        };
-        let _g = lock.lock().map_err(|_| JobError::Retryable("sample lock poisoned".into()))?;
+    fn sample(&mut self, key: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
+        let lock = self.sample_lock(key)?;
+        let _g = wait_for(&lock, self)?;
         let got = self
             .rt
             .block_on(store::get_sample(&self.read, key))
@@ -131,11 +209,13 @@ impl JobSink for Sink {
             tracing::info!(key, "prepared sample reused");
             return Ok(b);
         }
-        let data = make()?;
-        self.writer
-            .put_sample_blocking(key, &self.sample_spec, data.clone())
-            .map_err(|e| JobError::Retryable(e.to_string()))?;
-        tracing::info!(key, "prepared sample stored");
-        Ok(data)
+        self.make_and_store(key, make, false)
+    }
+
+    fn remake_sample(&mut self, key: &str, why: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
+        let lock = self.sample_lock(key)?;
+        let _g = wait_for(&lock, self)?;
+        tracing::warn!(key, "the stored prepared sample does not decode ({why}): preparing it again to replace it");
+        self.make_and_store(key, make, true)
     }
 }

@@ -49,7 +49,7 @@ impl Executor for PrngExec {
         // The sample this mock "prepares" depends on the sample spec alone (the physics
         // executor's key, `JobSpec::sample_key`, also holds μ).
         let key = disco_runner::identity::hash_hex(&job.sample, 16);
-        let _sample = sink.sample(&key, &mut || Ok(vec![1, 2, 3]))?;
+        let _sample = sink.sample(&key, &mut |_| Ok(vec![1, 2, 3]))?;
         while st.cycle < total {
             if sink.should_stop() {
                 sink.checkpoint(st.cycle, save(&st))?;
