@@ -14,8 +14,9 @@ ALTER TABLE jobs ADD COLUMN beat INTEGER NOT NULL DEFAULT 0;
 ALTER TABLE jobs ADD COLUMN phase TEXT;
 ALTER TABLE jobs ADD COLUMN stage TEXT;
 -- Cycle of the checkpoint the current attempt resumed from (NULL: from the start). A checkpoint
--- past it is progress, and progress resets `attempts` to 1: attempts count the starts since
--- the job last advanced, so kills of a job that keeps advancing never fail it.
+-- recorded past it is progress, and the next claim after progress counts as the first attempt
+-- again: attempts count the starts since the job last advanced, so kills of a job that keeps
+-- advancing never fail it.
 ALTER TABLE jobs ADD COLUMN resume_cycle INTEGER;
 -- How many extract rows at or below the checkpoint's cycle existed when it was recorded. A
 -- resume uses a checkpoint only if they are all still there (else an older one, or the start).

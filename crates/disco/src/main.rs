@@ -279,8 +279,16 @@ enum PlotWhat {
 fn main() -> std::process::ExitCode {
     // Warnings of the libraries (a checkpoint passed over, a database error being retried)
     // on stderr; `DISCO_LOG=info` (an env-filter) shows more.
-    let filter = tracing_subscriber::EnvFilter::try_from_env("DISCO_LOG").unwrap_or_else(|_| "warn".into());
-    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(filter).with_target(false).without_time().init();
+    // (sqlx's own "slow statement" warnings are left out: a wait for another process's lock
+    // is reported by the runner when it matters.)
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DISCO_LOG").unwrap_or_else(|_| "warn,sqlx=error".into());
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(filter)
+        .with_target(false)
+        .without_time()
+        .init();
     // User-facing errors print their chain ("what: why"), never a backtrace, whatever
     // RUST_BACKTRACE says; panics keep theirs.
     match dispatch(Cli::parse()) {

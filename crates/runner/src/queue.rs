@@ -166,6 +166,9 @@ pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u6
 
 const IN_CAMPAIGN: &str = " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)";
 
+/// The job's last attempt advanced: a checkpoint was recorded past the one it resumed from.
+const PROGRESSED: &str = "EXISTS (SELECT 1 FROM checkpoints c WHERE c.job = jobs.id AND c.cycle > COALESCE(jobs.resume_cycle, -1))";
+
 /// A running job another process may take over: owner gone (`lease_owner IS NULL`), or its
 /// `beat` one the claimer saw unchanged for a lease (`?1`: a JSON array of `[id, beat]`).
 const TAKEOVER: &str = "status = 'running' AND (lease_owner IS NULL OR EXISTS (SELECT 1 FROM json_each(?1) s
@@ -199,8 +202,10 @@ pub async fn claim(
     }
     q.execute(&mut *conn).await?;
 
+    // Attempts count the starts since the job last advanced: progress in the previous attempt
+    // makes this one the first again.
     let sql = format!(
-        "SELECT id, spec, attempts, epoch FROM jobs
+        "SELECT id, spec, CASE WHEN {PROGRESSED} THEN 0 ELSE attempts END AS attempts, epoch FROM jobs
          WHERE ((status IN ('queued', 'interrupted') AND lease_owner IS NULL) OR ({TAKEOVER})){filter}
          ORDER BY seq LIMIT 1"
     );
@@ -288,18 +293,6 @@ pub async fn resumed_from(conn: &mut SqliteConnection, lease: &Lease, cycle: Opt
     Ok(())
 }
 
-/// A checkpoint at `cycle` was recorded: past the attempt's resume point it is progress, and
-/// the attempt becomes the first of a new run of attempts.
-pub async fn checkpointed(conn: &mut SqliteConnection, lease: &Lease, cycle: u64) -> R<()> {
-    sqlx::query("UPDATE jobs SET attempts = 1 WHERE id = ? AND epoch = ? AND ? > COALESCE(resume_cycle, -1)")
-        .bind(&lease.job)
-        .bind(lease.epoch)
-        .bind(cycle as i64)
-        .execute(&mut *conn)
-        .await?;
-    Ok(())
-}
-
 /// End an attempt. Returns the job's new status, or `None` (and the caller rolls back) if
 /// the lease no longer holds.
 pub async fn finish(conn: &mut SqliteConnection, lease: &Lease, outcome: &Outcome, now: i64) -> R<Option<JobStatus>> {
@@ -337,9 +330,10 @@ pub async fn finish(conn: &mut SqliteConnection, lease: &Lease, outcome: &Outcom
         }
         Outcome::Failed { error, retry } => {
             sqlx::query(sqlx::AssertSqlSafe(format!(
-                "UPDATE jobs SET status = CASE WHEN ? AND attempts < max_attempts THEN 'queued' ELSE 'failed' END,
+                "UPDATE jobs SET status = CASE WHEN ? AND (attempts < max_attempts OR {PROGRESSED}) THEN 'queued' ELSE 'failed' END,
                    error = ?, lease_owner = NULL, lease_expires = NULL, phase = NULL,
-                   finished_at = CASE WHEN ? AND attempts < max_attempts THEN NULL ELSE ? END, updated_at = ?{GUARD}"
+                   finished_at = CASE WHEN ? AND (attempts < max_attempts OR {PROGRESSED}) THEN NULL ELSE ? END,
+                   updated_at = ?{GUARD}"
             )))
             .bind(*retry)
             .bind(error)

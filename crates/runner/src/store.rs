@@ -415,10 +415,19 @@ impl Store {
         .await
         .map_err(|e| StoreError::Other(e.to_string()))?
         .map_err(|e| StoreError::Path(path.to_path_buf(), format!("locking {}: {}", ddir.display(), dbfile::io_text(&e))))?;
-        let mut conn = SqliteConnection::connect_with(&opts).await.map_err(|e| dbfile::opening(path, e))?;
-        if let Some(v) = dbfile::schema_version(&mut conn, path).await? {
-            dbfile::refuse_newer(path, v)?;
+        if existed {
+            // Read-only first: a database of a newer schema is refused before anything (its
+            // journal mode included) is changed.
+            let mut ro = SqliteConnection::connect_with(&base_options(path).read_only(true))
+                .await
+                .map_err(|e| dbfile::opening(path, e))?;
+            let v = dbfile::schema_version(&mut ro, path).await;
+            let _ = ro.close().await;
+            if let Some(v) = v? {
+                dbfile::refuse_newer(path, v)?;
+            }
         }
+        let mut conn = SqliteConnection::connect_with(&opts).await.map_err(|e| dbfile::opening(path, e))?;
         // `run_direct` rather than `run`: the latter's `Acquire` bound makes every future that
         // opens a store non-`Send` (sqlx's own workaround for the compiler's inference).
         dbfile::MIGRATOR.run_direct(None, &mut conn, false).await?;
@@ -632,7 +641,6 @@ async fn apply(
         Op::Checkpoint { lease, meta } => {
             record_checkpoint(conn, &lease.job, meta.cycle, &meta.path.display().to_string(), meta.crc, meta.bytes, now)
                 .await?;
-            queue::checkpointed(conn, lease, meta.cycle).await?;
             Commit(Reply::Written)
         }
         Op::PutSample { key, spec, data, replace } => {
