@@ -103,10 +103,18 @@ fn read_only_commands_work_in_a_read_only_folder_and_writing_ones_say_why_they_c
     ok(&["run", s(&c), "--db", s(&db), "--workers", "1"]);
     let job = status(&db)[0]["job"].as_str().unwrap().to_string();
     let want = extracts(&db, &job);
+    // Also a database closed cleanly but left in write-ahead-log mode (as SQLite tools and
+    // older builds leave it): no -wal or -shm file beside it.
+    let wal = fs.dir.join("wal.sqlite");
+    std::fs::copy(&db, &wal).unwrap();
+    sql(&wal, &["PRAGMA journal_mode = WAL"]);
+    assert!(!Path::new(&format!("{}-wal", wal.display())).exists() && !Path::new(&format!("{}-shm", wal.display())).exists());
     fs.remount_read_only();
     let before = tree(&fs.dir);
     assert_eq!(statuses(&db), vec!["done"]);
     assert_eq!(extracts(&db, &job), want);
+    assert_eq!(statuses(&wal), vec!["done"]);
+    assert_eq!(extracts(&wal, &job), want);
     ok(&["query", "--db", s(&db), "friction-angles", "--format", "json"]);
     let out_dir = d.path().join("csv");
     ok(&["export", "--db", s(&db), s(&out_dir)]);

@@ -52,7 +52,9 @@ fn status_shows_the_phase_and_progress_that_moves_in_every_phase() {
     let prep_max = seen.iter().filter(|p| p.0 == "preparing").map(|p| p.1).max().unwrap();
     assert!(loading.iter().all(|p| p.2.is_some_and(|t| t >= p.1)), "loading has a total: {loading:?}");
     assert!(loading[0].1 < prep_max, "loading counts its own cycles, not the preparation's");
-    assert!(seen.iter().filter(|p| p.0 == "preparing").all(|p| p.3.contains('/')), "compaction stage k/n");
+    let prep_stages: Vec<&str> = seen.iter().filter(|p| p.0 == "preparing").map(|p| p.3.as_str()).collect();
+    assert!(prep_stages.iter().all(|s| *s == "placing discs" || s.contains('/')), "placement, then compaction stage k/n: {prep_stages:?}");
+    assert!(prep_stages.iter().any(|s| s.starts_with("2/4")), "{prep_stages:?}");
     let st = status(&db);
     assert_eq!((st[0]["status"].as_str(), st[0]["phase"].is_null()), (Some("done"), true));
     // The table shows the phase too.

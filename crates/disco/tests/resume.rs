@@ -57,11 +57,11 @@ fn a_checkpoint_whose_extract_rows_or_record_were_lost_is_not_resumed_from() {
         &format!("DELETE FROM extracts WHERE job = '{job}' AND cycle = {below}"),
     ]);
     let out = ok(&["run", s(&c), "--db", s(&db), "--workers", "1"]);
+    assert_eq!(statuses(&db), vec!["done"]);
+    assert_eq!(extracts(&db, &job), want, "no gap: the job resumed from a checkpoint whose rows are all there");
     let err = stderr(&out);
     assert!(err.contains(&format!("checkpoint at cycle {} has no record", ck[0])), "{err}");
     assert!(err.contains(&format!("checkpoint at cycle {} needs the", ck[1])) && err.contains("using an older one"), "{err}");
-    assert_eq!(statuses(&db), vec!["done"]);
-    assert_eq!(extracts(&db, &job), want, "no gap: the job resumed from a checkpoint whose rows are all there");
     let log = log_of(&db, &job);
     assert!(log.contains("has no record") && log.contains("needs the"), "the job log says so too");
     assert!(integrity_ok(&db));

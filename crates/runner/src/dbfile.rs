@@ -125,6 +125,10 @@ pub fn refuse_newer(db: &Path, version: i64) -> Result<()> {
     Ok(())
 }
 
+fn wal_path(db: &Path) -> PathBuf {
+    PathBuf::from(format!("{}-wal", db.display()))
+}
+
 fn read_options(db: &Path) -> SqliteConnectOptions {
     crate::store::base_options(db).read_only(true)
 }
@@ -135,7 +139,7 @@ fn read_options(db: &Path) -> SqliteConnectOptions {
 pub async fn open_read_pool(db: &Path) -> Result<SqlitePool> {
     crate::fsguard::check_local(db).map_err(StoreError::NetworkFs)?;
     check_path(db, Intent::Read)?;
-    let mut conn = SqliteConnection::connect_with(&read_options(db)).await.map_err(|e| opening(db, e))?;
+    let (mut conn, opts) = connect_read_only(db).await?;
     let version = schema_version(&mut conn, db).await?;
     let _ = conn.close().await;
     let Some(version) = version else {
@@ -161,14 +165,39 @@ pub async fn open_read_pool(db: &Path) -> Result<SqlitePool> {
             }
         }
     }
-    sqlx::sqlite::SqlitePoolOptions::new().max_connections(4).connect_with(read_options(db)).await.map_err(|e| opening(db, e))
+    sqlx::sqlite::SqlitePoolOptions::new().max_connections(4).connect_with(opts).await.map_err(|e| opening(db, e))
+}
+
+/// A read-only connection to `db` that has read it, and the options that made it.
+async fn connect_read_only(db: &Path) -> Result<(SqliteConnection, SqliteConnectOptions)> {
+    async fn probe(opts: &SqliteConnectOptions) -> std::result::Result<SqliteConnection, sqlx::Error> {
+        let mut c = SqliteConnection::connect_with(opts).await?;
+        sqlx::query("SELECT COUNT(*) FROM sqlite_master").execute(&mut c).await?;
+        Ok(c)
+    }
+    let opts = read_options(db);
+    match probe(&opts).await {
+        Ok(c) => Ok((c, opts)),
+        // A database left in write-ahead-log mode, cleanly (no `-wal` file: every result is in
+        // the main file), in a folder that cannot be written: SQLite cannot make the `-shm`
+        // file a WAL reader needs, and nobody can write the database there either, so it is
+        // read as the immutable file it is.
+        Err(e) if !wal_path(db).exists() => {
+            let opts = opts.immutable(true);
+            match probe(&opts).await {
+                Ok(c) => Ok((c, opts)),
+                Err(_) => Err(opening(db, e)),
+            }
+        }
+        Err(e) => Err(opening(db, e)),
+    }
 }
 
 /// An error opening `db`, with what it most likely means.
 pub fn opening(db: &Path, e: sqlx::Error) -> StoreError {
     let text = crate::store::sql_text(&e);
     let dir = db.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let wal = PathBuf::from(format!("{}-wal", db.display()));
+    let wal = wal_path(db);
     if text.contains("code 14") && wal.exists() {
         return bad(
             db,
