@@ -109,3 +109,20 @@ fn a_job_spinning_at_its_first_cycles_stops_on_sigterm_and_is_left_interrupted()
     assert!(t0.elapsed() < Duration::from_secs(5), "stopped in {:?}", t0.elapsed());
     assert_eq!(statuses(&db), vec!["interrupted"]);
 }
+
+#[test]
+fn sigterm_while_ten_thousand_discs_are_placed_stops_at_once() {
+    let d = tempfile::tempdir().unwrap();
+    // Placing 10 000 discs takes ~5 s (before any cycle).
+    let c = campaign(d.path(), "big", 10_000, 0.01, "0.5", "");
+    let db = d.path().join("b.sqlite");
+    let mut run = Proc::start(d.path(), "run", &["run", s(&c), "--db", s(&db), "--workers", "1"]);
+    wait_until("the discs being placed", LIMIT, || {
+        first_job(&db).is_some() && status(&db)[0]["stage"] == "placing discs"
+    });
+    let t0 = Instant::now();
+    run.signal("TERM");
+    assert!(run.wait(LIMIT).success(), "{}", run.stderr());
+    assert!(t0.elapsed() < Duration::from_secs(2), "stopped in {:?}", t0.elapsed());
+    assert_eq!(statuses(&db), vec!["interrupted"]);
+}

@@ -170,7 +170,11 @@ fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Prepara
             }
             None => {
                 sink.phase(Phase::Preparing, "placing discs");
-                Preparation::new(&spec).map_err(fatal)?
+                let stop = || sink.should_stop();
+                match Preparation::new_until(&spec, &stop).map_err(fatal)? {
+                    Some(p) => p,
+                    None => return Err(JobError::Interrupted),
+                }
             }
         };
         let c0 = p.cycle();

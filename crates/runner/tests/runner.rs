@@ -326,3 +326,44 @@ async fn daemon_stops_on_signal_flag_and_next_daemon_finishes() {
     assert_eq!(count(&s, "SELECT COUNT(*) FROM extracts").await, 40);
     s.close().await.unwrap();
 }
+
+/// Ignores stop requests: busy for 4 s in something that is not a cycle loop.
+struct Deaf;
+
+impl Executor for Deaf {
+    fn execute(&self, _job: &JobSpec, _resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
+        sink.phase(disco_runner::Phase::Preparing, "something long");
+        std::thread::sleep(Duration::from_secs(4));
+        Ok(JobSummary::default())
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_that_does_not_stop_when_asked_is_left_interrupted_after_the_grace() {
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.1]", 100);
+    let db = d.path().join("g.sqlite");
+    let s = Store::open(&db).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let mut conf = cfg(1);
+    conf.stop_grace = Duration::from_millis(300);
+    let stop = conf.stop.clone();
+    let stopper = async {
+        loop {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let st = query::status(&s.read, None).await.unwrap();
+            if col(&st, "phase")[0] == "preparing" {
+                break;
+            }
+        }
+        stop.store(true, Ordering::SeqCst);
+    };
+    let t0 = std::time::Instant::now();
+    let (r, _) = tokio::join!(scheduler::run(&s, Arc::new(Deaf), conf), stopper);
+    assert!(t0.elapsed() < Duration::from_millis(2500), "the pool waited {:?} for it", t0.elapsed());
+    assert_eq!(r.unwrap().interrupted, 1);
+    let st = query::status(&s.read, None).await.unwrap();
+    assert_eq!(col(&st, "status"), vec!["interrupted"]);
+    let log = std::fs::read_to_string(s.logs_dir().join(format!("{}.log", c.jobs[0].id))).unwrap();
+    assert!(log.contains("did not stop within"), "{log}");
+}

@@ -204,6 +204,12 @@ impl Grid {
 
 /// Steps 1 and 2: placement and geometric pre-compaction. Returns centres and type indices.
 pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError> {
+    place_until(spec, &|| false).map(|p| p.expect("never stopped"))
+}
+
+/// [`place`], giving up (`Ok(None)`) as soon as `stop` says so: placing 10 000 discs takes
+/// seconds, 40 000 half a minute (measured), and a runner must be able to stop meanwhile.
+pub fn place_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<(Vec<[f64; 2]>, Vec<u32>)>, SampleError> {
     spec.validate()?;
     let mut rng = Pcg64::seed_from_u64(spec.seed);
     let mut ty: Vec<u32> = Vec::new();
@@ -232,6 +238,9 @@ pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError
         })
     };
     for k in 0..ty.len() {
+        if k % 64 == 0 && stop() {
+            return Ok(None);
+        }
         let r = radius(ty[k]);
         let mut placed = false;
         for _ in 0..200 {
@@ -255,12 +264,15 @@ pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError
             return Err(SampleError::Invalid(format!("could not place disc {k} of radius {r}")));
         }
     }
-    precompact(&mut pos, &ty, spec, rmax);
-    Ok((pos, ty))
+    if !precompact(&mut pos, &ty, spec, rmax, stop) {
+        return Ok(None);
+    }
+    Ok(Some((pos, ty)))
 }
 
 /// Geometric pre-compaction toward the origin, nearest first, never overlapping.
-fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
+/// False if `stop` cut it short.
+fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64, stop: &dyn Fn() -> bool) -> bool {
     let radius = |k: usize| spec.sizes[ty[k] as usize].0;
     let n = pos.len();
     let mut grid = Grid::new(2.0 * rmax);
@@ -299,6 +311,9 @@ fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
     let mut order: Vec<usize> = (0..n).collect();
     let mean_r = (0..n).map(radius).sum::<f64>() / n as f64;
     for _pass in 0..400 {
+        if stop() {
+            return false;
+        }
         order.sort_by(|&a, &b| {
             let (pa, pb) = (pos[a], pos[b]);
             (pa[0] * pa[0] + pa[1] * pa[1]).total_cmp(&(pb[0] * pb[0] + pb[1] * pb[1])).then(a.cmp(&b))
@@ -355,6 +370,7 @@ fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
             break;
         }
     }
+    true
 }
 
 fn no_overlap(
@@ -497,10 +513,16 @@ pub struct Preparation {
 }
 
 impl Preparation {
-    /// Placement and geometric pre-compaction (steps 1–2, not sliced: a fraction of a second
-    /// for 1000 discs), and the compaction test ready to run.
+    /// Placement and geometric pre-compaction (steps 1–2, 0.2 s for 1000 discs), and the
+    /// compaction test ready to run.
     pub fn new(spec: &SampleSpec) -> Result<Preparation, SampleError> {
-        let (pos, ty) = place(spec)?;
+        Preparation::new_until(spec, &|| false).map(|p| p.expect("never stopped"))
+    }
+
+    /// [`Preparation::new`], giving up (`Ok(None)`) as soon as `stop` says so (placement is
+    /// not checkpointed: it is redone, identically, next time).
+    pub fn new_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Preparation>, SampleError> {
+        let Some((pos, ty)) = place_until(spec, stop)? else { return Ok(None) };
         let mut w = World::new(spec.types(0.0), Domain::Open)?;
         // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
         let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
@@ -517,7 +539,7 @@ impl Preparation {
         let stages = compaction_stages(spec, w.params.dt);
         let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
         let run = TestRun::new(w, app, stages, vec![])?;
-        Ok(Preparation {
+        Ok(Some(Preparation {
             spec: spec.clone(),
             run,
             round: 0,
@@ -527,7 +549,7 @@ impl Preparation {
             stage_ends: Vec::new(),
             last: None,
             complete: false,
-        })
+        }))
     }
 
     /// Cycles run so far.
