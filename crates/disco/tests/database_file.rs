@@ -22,6 +22,9 @@ fn bad_database_paths_give_one_clear_error_naming_the_path_and_create_nothing() 
     std::fs::create_dir(&folder).unwrap();
     let text = d.path().join("notes.txt");
     std::fs::write(&text, "not a database\n").unwrap();
+    // Another program's SQLite database.
+    let other = d.path().join("other.sqlite");
+    sql(&other, &["CREATE TABLE t (x)", "PRAGMA journal_mode = DELETE"]);
     let before = tree(d.path());
     let null_side = Path::new("/dev/null.d");
     let null_side_existed = null_side.exists();
@@ -29,6 +32,7 @@ fn bad_database_paths_give_one_clear_error_naming_the_path_and_create_nothing() 
         (folder.as_path(), "is a directory"),
         (text.as_path(), "is not an SQLite database"),
         (Path::new("/dev/null"), "is not a regular file"),
+        (other.as_path(), "not a disco one"),
     ] {
         for args in [
             vec!["run", s(&c), "--db", s(db)],

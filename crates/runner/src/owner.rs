@@ -25,10 +25,13 @@ use serde::{Deserialize, Serialize};
 /// Size of the health record.
 pub const RECORD: usize = 4096;
 
-/// Identity of this process as a lease owner: `host:pid:nonce`.
+/// Identity of this process (one pool of it) as a lease owner: `host:pid:nonce`, unique
+/// however many pools a process starts.
 pub fn owner_id() -> String {
+    static POOLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let host = hostname();
-    let nonce = crate::store::now_ms() as u64 ^ ((std::process::id() as u64) << 32);
+    let n = POOLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let nonce = (crate::store::now_ms() as u64 ^ ((std::process::id() as u64) << 32)).wrapping_add(n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
     format!("{}:{}:{:x}", host.trim(), std::process::id(), crate::identity::fnv1a64(&nonce.to_le_bytes()) & 0xffff_ffff)
 }
 

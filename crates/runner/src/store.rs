@@ -389,6 +389,19 @@ impl Store {
     async fn open_with(path: &Path, intent: Intent) -> Result<Store> {
         crate::fsguard::check_local(path).map_err(StoreError::NetworkFs)?;
         let existed = dbfile::check_path(path, intent)?;
+        if existed {
+            // Read-only first: a database of a newer schema, or an SQLite file that is not a
+            // disco database, is refused before anything (its side folder, its journal mode)
+            // is made or changed.
+            let mut ro = SqliteConnection::connect_with(&base_options(path).read_only(true))
+                .await
+                .map_err(|e| dbfile::opening(path, e))?;
+            let v = dbfile::schema_version(&mut ro, path).await;
+            let _ = ro.close().await;
+            if let Some(v) = v? {
+                dbfile::refuse_newer(path, v)?;
+            }
+        }
         let ddir = data_dir(path);
         if let Err(e) = std::fs::create_dir_all(&ddir) {
             if !existed {
@@ -415,18 +428,6 @@ impl Store {
         .await
         .map_err(|e| StoreError::Other(e.to_string()))?
         .map_err(|e| StoreError::Path(path.to_path_buf(), format!("locking {}: {}", ddir.display(), dbfile::io_text(&e))))?;
-        if existed {
-            // Read-only first: a database of a newer schema is refused before anything (its
-            // journal mode included) is changed.
-            let mut ro = SqliteConnection::connect_with(&base_options(path).read_only(true))
-                .await
-                .map_err(|e| dbfile::opening(path, e))?;
-            let v = dbfile::schema_version(&mut ro, path).await;
-            let _ = ro.close().await;
-            if let Some(v) = v? {
-                dbfile::refuse_newer(path, v)?;
-            }
-        }
         let mut conn = SqliteConnection::connect_with(&opts).await.map_err(|e| dbfile::opening(path, e))?;
         // `run_direct` rather than `run`: the latter's `Acquire` bound makes every future that
         // opens a store non-`Send` (sqlx's own workaround for the compiler's inference).

@@ -174,7 +174,7 @@ fn rt() -> tokio::runtime::Runtime {
 pub fn sql(db: &Path, stmts: &[&str]) {
     rt().block_on(async {
         use sqlx::Connection;
-        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}?mode=rwc", db.display())).await.unwrap();
         for q in stmts {
             sqlx::query(sqlx::AssertSqlSafe(q.to_string())).execute(&mut c).await.unwrap();
         }
