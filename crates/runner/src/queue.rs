@@ -174,8 +174,8 @@ const PROGRESSED: &str = "EXISTS (SELECT 1 FROM checkpoints c WHERE c.job = jobs
 const TAKEOVER: &str = "status = 'running' AND (lease_owner IS NULL OR EXISTS (SELECT 1 FROM json_each(?1) s
      WHERE json_extract(s.value, '$[0]') = jobs.id AND json_extract(s.value, '$[1]') = jobs.beat))";
 
-/// Claim the next runnable job (queued, interrupted, or running but taken over — see the module
-/// documentation) for `owner`. `stale`: (job, beat) pairs the caller has seen unchanged for a
+/// Claim the next runnable job (queued or interrupted and held by nobody, or running but taken
+/// over — see the module documentation) for `owner`. `stale`: (job, beat) pairs the caller has seen unchanged for a
 /// whole lease.
 pub async fn claim(
     conn: &mut SqliteConnection,
