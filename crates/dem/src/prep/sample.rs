@@ -203,13 +203,16 @@ impl Grid {
 }
 
 /// Steps 1 and 2: placement and geometric pre-compaction. Returns centres and type indices.
-pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError> {
+pub fn place(spec: &SampleSpec) -> Result<Placed, SampleError> {
     place_until(spec, &|| false).map(|p| p.expect("never stopped"))
 }
 
+/// Disc centres and type indices of a placement.
+pub type Placed = (Vec<[f64; 2]>, Vec<u32>);
+
 /// [`place`], giving up (`Ok(None)`) as soon as `stop` says so: placing 10 000 discs takes
 /// seconds, 40 000 half a minute (measured), and a runner must be able to stop meanwhile.
-pub fn place_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<(Vec<[f64; 2]>, Vec<u32>)>, SampleError> {
+pub fn place_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Placed>, SampleError> {
     spec.validate()?;
     let mut rng = Pcg64::seed_from_u64(spec.seed);
     let mut ty: Vec<u32> = Vec::new();
