@@ -79,20 +79,38 @@ fn two_runs_and_two_daemons_at_once_run_each_job_once() {
 #[test]
 fn a_suspended_owner_loses_its_job_and_cannot_write_over_the_one_that_took_it() {
     let d = tempfile::tempdir().unwrap();
-    let c = campaign(d.path(), "lease", 100, 0.06, "0.5", "");
+    let c = campaign(d.path(), "lease", 200, 0.02, "0.5", "");
     let want = reference(d.path(), &c).remove(0).1;
     let db = d.path().join("l.sqlite");
     ok(&["submit", s(&c), "--db", s(&db)]);
     let job = job_ids(&db).remove(0);
-    let args = ["daemon", "--db", s(&db), "--workers", "1", "--lease-secs", "2", "--checkpoint-secs", "0.2"];
+    let args = ["daemon", "--db", s(&db), "--workers", "1", "--lease-secs", "2", "--checkpoint-secs", "0.5"];
     let mut a = Proc::start(d.path(), "a", &args);
-    wait_until("the job loading, checkpointed", LIMIT, || {
-        status(&db)[0]["phase"] == "loading" && sql_ints(&db, &format!("SELECT COUNT(*) FROM checkpoints WHERE job = '{job}'"))[0] > 0
+    // Suspended while it prepares the sample (it writes little then: a heartbeat every 0.5 s),
+    // after a checkpoint of it.
+    wait_until("the job preparing, checkpointed", LIMIT, || {
+        status(&db)[0]["phase"] == "preparing" && !checkpoint_records(&db, &job).is_empty()
     });
     // The owner is suspended (a laptop lid, SIGSTOP, a hung filesystem): alive, silent.
     a.signal("STOP");
     let mut b = Proc::start(d.path(), "b", &args);
-    wait_until("the second daemon to take the job over", LIMIT, || sql_ints(&db, &format!("SELECT epoch FROM jobs WHERE id = '{job}'"))[0] >= 2);
+    // A process suspended inside one of its (millisecond) write transactions holds SQLite's
+    // write lock, and nobody can write until it resumes: then let it run a moment and
+    // suspend it again.
+    let epoch = || sql_ints(&db, &format!("SELECT epoch FROM jobs WHERE id = '{job}'"))[0];
+    for round in 0.. {
+        let t0 = std::time::Instant::now();
+        while epoch() < 2 && t0.elapsed() < Duration::from_secs(12) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        if epoch() >= 2 {
+            break;
+        }
+        assert!(round < 5, "the second daemon never took the job over: {}", b.stderr());
+        a.signal("CONT");
+        std::thread::sleep(Duration::from_millis(20));
+        a.signal("STOP");
+    }
     // The first wakes up while the second runs the job: everything it sends is refused.
     a.signal("CONT");
     wait_until("the job done", LIMIT, || statuses(&db)[0] == "done");
@@ -101,6 +119,8 @@ fn a_suspended_owner_loses_its_job_and_cannot_write_over_the_one_that_took_it() 
     assert!(a.wait(LIMIT).success(), "{}", a.stderr());
     assert!(b.wait(LIMIT).success(), "{}", b.stderr());
     assert!(a.stderr().contains("taken over"), "the first daemon was told: {}", a.stderr());
+    let st = status(&db);
+    assert_eq!(st[0]["attempts"], 1, "a takeover of a job that advanced is not a failed attempt: {st:?}");
     assert_eq!(extracts(&db, &job), want, "one uninterrupted history, no rows from the stale owner");
     assert!(integrity_ok(&db));
 }

@@ -217,7 +217,9 @@ fn a_database_of_a_newer_schema_is_refused_with_both_versions_and_left_as_it_is(
 #[test]
 fn a_database_on_a_network_filesystem_is_refused_and_nothing_is_created_there() {
     // bindfs with a FUSE subtype makes a folder that /proc/mounts lists as `fuse.sshfs`.
+    let required = std::env::var_os("DISCO_REQUIRE_BINDFS").is_some();
     if Command::new("bindfs").arg("--version").output().is_err() {
+        assert!(!required, "bindfs is required here but not installed");
         eprintln!("SKIPPED: bindfs is not installed (`.ci/run` installs it)");
         return;
     }
@@ -226,6 +228,7 @@ fn a_database_on_a_network_filesystem_is_refused_and_nothing_is_created_there() 
     std::fs::create_dir_all(&src).unwrap();
     std::fs::create_dir_all(&mnt).unwrap();
     if !Command::new("bindfs").args(["-o", "subtype=sshfs", s(&src), s(&mnt)]).status().unwrap().success() {
+        assert!(!required, "bindfs is required here but cannot mount");
         eprintln!("SKIPPED: cannot mount with bindfs here");
         return;
     }

@@ -1,8 +1,8 @@
 //! What the runner's failure tests share: small physics campaigns, the `disco` program as a
 //! user runs it (in the foreground or as a background process killed for real), direct SQL
 //! on the database to play a crash's damage, and tmpfs mounts (a full disk, a read-only
-//! folder). The tests run as root on the CI machine; a mount that is not permitted skips the
-//! test with a message.
+//! folder). The tests run as root on the CI machine; elsewhere a mount that is not permitted
+//! skips the test with a message (`.ci/run` sets `DISCO_REQUIRE_MOUNT` so that it cannot).
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -232,6 +232,8 @@ impl Tmpfs {
         std::fs::create_dir_all(&dir).unwrap();
         let st = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs", s(&dir)]).status();
         if !st.is_ok_and(|s| s.success()) {
+            // `.ci/run` sets this where mounting must work: the test may not skip there.
+            assert!(std::env::var_os("DISCO_REQUIRE_MOUNT").is_none(), "cannot mount a tmpfs at {}", dir.display());
             eprintln!("SKIPPED: cannot mount a tmpfs here (this test needs root)");
             return None;
         }
