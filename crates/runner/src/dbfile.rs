@@ -96,8 +96,19 @@ pub fn check_path(db: &Path, intent: Intent) -> Result<bool> {
     }
 }
 
-/// The schema version of an open database: `Ok(None)` for an empty database (no tables).
-pub async fn schema_version(conn: &mut SqliteConnection, db: &Path) -> Result<Option<i64>> {
+/// Which migrations a database has, against this build's.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Schema {
+    /// The version it is complete up to: every known migration up to it is applied.
+    pub version: i64,
+    /// The newest migration it has that this build does not know (written by a newer build).
+    pub unknown: Option<i64>,
+    /// Known migrations it lacks (an older build wrote it): it needs an upgrade.
+    pub missing: bool,
+}
+
+/// The schema of an open database: `Ok(None)` for an empty database (no tables).
+pub async fn schema_version(conn: &mut SqliteConnection, db: &Path) -> Result<Option<Schema>> {
     let tables: Vec<String> = sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table'").fetch_all(&mut *conn).await?;
     if tables.is_empty() {
         return Ok(None);
@@ -105,19 +116,24 @@ pub async fn schema_version(conn: &mut SqliteConnection, db: &Path) -> Result<Op
     if !tables.iter().any(|t| t == "_sqlx_migrations") {
         return Err(bad(db, "is an SQLite database but not a disco one (it has no schema version)"));
     }
-    let v: Option<i64> =
-        sqlx::query_scalar("SELECT MAX(version) FROM _sqlx_migrations WHERE success").fetch_one(&mut *conn).await?;
-    Ok(Some(v.unwrap_or(0)))
+    let applied: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success ORDER BY version")
+        .fetch_all(&mut *conn)
+        .await?;
+    let known: Vec<i64> = MIGRATOR.iter().map(|m| m.version).collect();
+    let unknown = applied.iter().copied().filter(|v| !known.contains(v)).max();
+    let missing = known.iter().any(|v| !applied.contains(v));
+    let version = known.iter().copied().take_while(|v| applied.contains(v)).last().unwrap_or(0);
+    Ok(Some(Schema { version, unknown, missing }))
 }
 
-/// Error if the database is newer than this build.
-pub fn refuse_newer(db: &Path, version: i64) -> Result<()> {
+/// Error if the database was written by a newer build.
+pub fn refuse_newer(db: &Path, s: &Schema) -> Result<()> {
     let known = known_version();
-    if version > known {
+    if let Some(v) = s.unknown {
         return Err(StoreError::Schema(
             db.to_path_buf(),
             format!(
-                "has schema version {version}, newer than this disco knows ({known}): it was written by a newer \
+                "has schema version {v}, newer than this disco knows ({known}): it was written by a newer \
                  disco; use that one (or a newer build) to read it"
             ),
         ));
@@ -142,12 +158,13 @@ pub async fn open_read_pool(db: &Path) -> Result<SqlitePool> {
     let (mut conn, opts) = connect_read_only(db).await?;
     let version = schema_version(&mut conn, db).await?;
     let _ = conn.close().await;
-    let Some(version) = version else {
+    let Some(schema) = version else {
         return Err(bad(db, "is an empty SQLite database, not a disco one"));
     };
-    refuse_newer(db, version)?;
+    refuse_newer(db, &schema)?;
     let known = known_version();
-    if version < known {
+    if schema.missing {
+        let version = schema.version;
         match crate::store::Store::open_existing(db).await {
             Ok(store) => {
                 store.close().await?;

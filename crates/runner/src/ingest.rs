@@ -1,7 +1,9 @@
 //! Writer-side operations of the Slurm backend: submitted tasks, ingested result segments,
 //! Slurm's view of the tasks. Each [`SlurmOp`] runs inside one `BEGIN IMMEDIATE` transaction
 //! of the store's writer, so a segment's rows and the record that it was ingested commit
-//! together: exactly once, across processes, whatever crashes.
+//! together: exactly once, across processes, whatever crashes. A segment whose epoch is not
+//! its job's current one is refused (recorded as seen, nothing stored): the same fence as the
+//! local workers' writes (`queue.rs`).
 
 use sqlx::{Row, SqliteConnection};
 
@@ -11,8 +13,9 @@ use crate::slurm::cli::TaskInfo;
 use crate::store;
 
 /// A task in its final state is released at once when its job already has an outcome;
-/// one whose worker left none (SIGKILL, node lost) only after this long, so that result files
-/// still in flight on a network filesystem (NFS caches directory listings) are not missed.
+/// one whose worker left none (SIGKILL, node lost), or that Slurm does not list yet, only
+/// after this long, so that result files still in flight on a network filesystem (NFS caches
+/// directory listings) are not missed, and Slurm's accounting has caught up.
 pub const RELEASE_GRACE_MS: i64 = 30_000;
 
 /// One job handed to one array task.
@@ -112,10 +115,24 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
     }
     let seg = &s.seg;
     let job = seg.job.as_str();
-    let Some(spec) = sqlx::query("SELECT spec FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await? else {
+    let Some(spec) = sqlx::query("SELECT spec, epoch FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await? else {
         tracing::warn!(path = %s.path, "result segment of a job this database does not have: skipped");
         return Ok(false);
     };
+    let epoch: i64 = spec.try_get("epoch")?;
+    if seg.epoch != epoch {
+        // The fence: written under an older claim (a task reported ended that wrote on, or a
+        // job since claimed by a local worker or submitted again). Its rows are not stored;
+        // the path is recorded so that it is not read again.
+        tracing::warn!(
+            job,
+            path = %s.path,
+            "result segment of claim {} refused: the job's claim is now {epoch} (another worker holds or held it since)",
+            seg.epoch
+        );
+        record_seen(conn, s, now).await?;
+        return Ok(false);
+    }
     if seg.seq == 1 {
         // A new attempt: rows after its resume point are from a lost attempt.
         store::trim_after(conn, job, seg.resume_cycle).await?;
@@ -147,16 +164,22 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
             Record::End(end) => queue::slurm_end(conn, job, end, now).await?,
         }
     }
+    record_seen(conn, s, now).await?;
+    Ok(true)
+}
+
+/// The segment was read: never again (committed with whatever it stored).
+async fn record_seen(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) -> Result<(), sqlx::Error> {
     sqlx::query("INSERT INTO result_segments (path, job, attempt, seq, crc, ingested_at) VALUES (?,?,?,?,?,?)")
         .bind(&s.path)
-        .bind(job)
-        .bind(seg.attempt as i64)
-        .bind(seg.seq as i64)
+        .bind(&s.seg.job)
+        .bind(s.seg.attempt as i64)
+        .bind(s.seg.seq as i64)
         .bind(s.crc as i64)
         .bind(now)
         .execute(&mut *conn)
         .await?;
-    Ok(true)
+    Ok(())
 }
 
 /// Record Slurm's view of one task; release the job once the task is over. Returns whether
@@ -189,7 +212,10 @@ async fn apply_view(conn: &mut SqliteConnection, job: &str, sid: &str, info: &Ta
         .await?;
     let ended_at: i64 = row.try_get::<Option<i64>, _>("ended_at")?.unwrap_or(now);
     let status: String = row.try_get("status")?;
-    if status == "running" && now - ended_at < RELEASE_GRACE_MS {
+    // UNKNOWN: neither squeue nor sacct lists the task yet (a task cancelled within a second
+    // or two of its start, before slurmdbd has its record). Its real end (CANCELLED, which a
+    // waiting `disco run` must not resubmit) is known a moment later: wait for it too.
+    if (status == "running" || info.state == "UNKNOWN") && now - ended_at < RELEASE_GRACE_MS {
         return Ok(false);
     }
     let note = format!("Slurm task {sid} ended {} without a result from its worker", info.state);

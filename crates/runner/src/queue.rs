@@ -473,7 +473,10 @@ pub fn slurm_owner(slurm_id: &str) -> String {
 const SLURM_HELD: &str = " AND lease_owner LIKE 'slurm:%' AND status IN ('queued', 'running', 'interrupted')";
 
 /// Reserve the campaign's runnable jobs (queued or interrupted, nobody holding them) for a
-/// submission, as `owner`. `auto`: skip jobs a user cancelled in Slurm or that were submitted
+/// submission, as `owner`. A reservation is a claim: it increments the job's `epoch`, which
+/// the submission hands to the task (`RunDir::write_claim`) and every result segment of the
+/// task carries; ingestion refuses segments of any other epoch (an older task, or one whose
+/// job was claimed by a local worker after the task was released). `auto`: skip jobs a user cancelled in Slurm or that were submitted
 /// `max_submits` times already (what a waiting `disco run` resubmits by itself).
 pub async fn slurm_reserve(conn: &mut SqliteConnection, campaign: &str, owner: &str, auto: Option<i64>, now: i64) -> R<u64> {
     let skip = if auto.is_some() {
@@ -482,7 +485,7 @@ pub async fn slurm_reserve(conn: &mut SqliteConnection, campaign: &str, owner: &
         ""
     };
     let sql = format!(
-        "UPDATE jobs SET lease_owner = ?1, lease_expires = NULL, updated_at = ?2
+        "UPDATE jobs SET lease_owner = ?1, lease_expires = NULL, epoch = epoch + 1, updated_at = ?2
          WHERE status IN ('queued', 'interrupted') AND lease_owner IS NULL
            AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?3){skip}"
     );

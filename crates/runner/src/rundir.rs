@@ -3,6 +3,7 @@
 //!
 //! ```text
 //! <run>/jobs/<job>/spec.json          the JobSpec, written at submit (the worker's only input)
+//! <run>/jobs/<job>/claim.json         the submission's claim: epoch, checkpoints it may resume
 //! <run>/jobs/<job>/attempts/<n>       one file per worker start, created exclusively
 //! <run>/jobs/<job>/results/<n>-<s>.seg result segments of attempt n, in order s (segment.rs)
 //! <run>/jobs/<job>/progress.json      cycle / total of the running attempt (rewritten)
@@ -18,6 +19,19 @@ use std::path::{Path, PathBuf};
 
 use crate::checkpoint::CheckpointDir;
 use crate::spec::JobSpec;
+
+/// What a submission hands a job's task besides its spec (`claim.json`, written before sbatch).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Claim {
+    /// The job's epoch after the submission reserved it: every result segment of the task
+    /// carries it, and ingestion refuses segments of another epoch.
+    pub epoch: i64,
+    /// (cycle, CRC) of the checkpoints the database trusts (recorded, with their extract
+    /// rows): with those the task's own segments record, the only ones it may resume from. A
+    /// checkpoint file written by a task whose results were refused is never resumed from (its
+    /// rows are not in the database).
+    pub checkpoints: Vec<(u64, u32)>,
+}
 
 /// Paths inside a run directory (absolute once [`RunDir::new`] made them so).
 #[derive(Debug, Clone, PartialEq)]
@@ -47,6 +61,9 @@ impl RunDir {
     }
     pub fn spec(&self, job: &str) -> PathBuf {
         self.job_dir(job).join("spec.json")
+    }
+    pub fn claim(&self, job: &str) -> PathBuf {
+        self.job_dir(job).join("claim.json")
     }
     pub fn attempts(&self, job: &str) -> PathBuf {
         self.job_dir(job).join("attempts")
@@ -89,6 +106,21 @@ impl RunDir {
             return Err(format!("job spec {} is for job {}, not {job}", p.display(), s.id));
         }
         Ok(s)
+    }
+
+    /// Write a job's claim (at submit, before sbatch).
+    pub fn write_claim(&self, job: &str, claim: &Claim) -> io::Result<()> {
+        check_job_id(job).map_err(io::Error::other)?;
+        let json = serde_json::to_vec(claim).map_err(io::Error::other)?;
+        crate::atomic_file::write_atomic(&self.claim(job), &json)
+    }
+
+    /// Read a job's claim.
+    pub fn read_claim(&self, job: &str) -> Result<Claim, String> {
+        check_job_id(job)?;
+        let p = self.claim(job);
+        let b = std::fs::read(&p).map_err(|e| format!("reading the job's claim {} (written by disco submit): {e}", p.display()))?;
+        serde_json::from_slice(&b).map_err(|e| format!("job claim {}: {e}", p.display()))
     }
 
     /// Claim the next attempt number of a job: the first `attempts/<n>` that did not exist

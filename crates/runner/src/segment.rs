@@ -14,6 +14,10 @@
 //! first deletes rows after its resume cycle, as the local runner does before resuming, so a
 //! lost attempt's rows past its last checkpoint never survive beside the new attempt's.
 //!
+//! Fencing: a segment carries the epoch of the claim its task was submitted with; one of
+//! another epoch (a task Slurm reported ended but whose process wrote on, a job since claimed
+//! by a local worker or submitted again) is recorded as seen and its rows are refused.
+//!
 //! Payload: postcard of [`Segment`]; framing: [`crate::atomic_file::frame`] with magic
 //! `DISCOSEG`.
 
@@ -25,7 +29,8 @@ use crate::atomic_file;
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 
 const MAGIC: &[u8; 8] = b"DISCOSEG";
-const VERSION: u32 = 1;
+/// 2: segments carry the claim's epoch (issue 10).
+const VERSION: u32 = 2;
 
 /// Why an attempt stopped early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,6 +70,9 @@ pub enum Record {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
     pub job: String,
+    /// The epoch of the submission's claim ([`crate::rundir::Claim`]): the fence ingestion
+    /// checks, as every local write checks its lease's epoch.
+    pub epoch: i64,
     pub attempt: u32,
     pub seq: u32,
     /// Segment 1 only: the cycle of the checkpoint the attempt resumed from (`None`: from the
@@ -132,6 +140,7 @@ mod tests {
         let h = vec![Histogram { bin: 0, theta: 0.087, count: 12, fn_mean: Some(1.5e4), ft_mean: None, l_mean: Some(0.98) }];
         Segment {
             job: "abc".into(),
+            epoch: 3,
             attempt,
             seq,
             resume_cycle: Some(0),

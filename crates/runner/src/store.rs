@@ -399,7 +399,7 @@ impl Store {
             let v = dbfile::schema_version(&mut ro, path).await;
             let _ = ro.close().await;
             if let Some(v) = v? {
-                dbfile::refuse_newer(path, v)?;
+                dbfile::refuse_newer(path, &v)?;
             }
         }
         let ddir = data_dir(path);

@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use crate::checkpoint::CheckpointDir;
 use crate::executor::{Executor, JobError, JobSink, MakeSample, panic_message};
 use crate::results::{Extract, Histogram, StageEvent};
-use crate::rundir::RunDir;
+use crate::rundir::{Claim, RunDir};
 use crate::segment::{self, End, Record, Segment, StopReason};
 use crate::snapshot::Snapshot;
 use crate::spec::JobSpec;
@@ -98,21 +98,57 @@ fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default().trim().to_string()
 }
 
-/// Whether an earlier attempt already ended the job for good (done or failed).
-pub fn finished(run: &RunDir, job: &str) -> bool {
-    segment::list(&run.results(job)).iter().any(|(_, _, p)| {
-        std::fs::read(p)
-            .ok()
-            .and_then(|b| Segment::decode(&b).ok())
-            .is_some_and(|(s, _)| matches!(s.end(), Some(End::Done { .. } | End::Failed { .. })))
-    })
+/// The job's segments of claim `epoch` (unreadable ones skipped).
+fn own_segments(run: &RunDir, job: &str, epoch: i64) -> impl Iterator<Item = Segment> {
+    segment::list(&run.results(job))
+        .into_iter()
+        .filter_map(|(_, _, p)| std::fs::read(p).ok().and_then(|b| Segment::decode(&b).ok()))
+        .map(|(s, _)| s)
+        .filter(move |s| s.epoch == epoch)
+}
+
+/// Whether an earlier attempt of this claim already ended the job for good (done or failed).
+/// Outcomes of older claims do not count: a failed job submitted again (`--retry-failed`)
+/// runs again.
+pub fn finished(run: &RunDir, job: &str, epoch: i64) -> bool {
+    own_segments(run, job, epoch).any(|s| matches!(s.end(), Some(End::Done { .. } | End::Failed { .. })))
+}
+
+/// The checkpoint an attempt resumes from: the newest file that verifies and is one the claim
+/// names (the database trusts it) or one a segment of this claim recorded, with the CRC
+/// recorded. Any other file (one written after its segment's record was lost, or by a task
+/// whose results are refused) is passed over, as the local runner passes over checkpoints
+/// without a record: the rows it depends on might not be stored.
+pub fn resume_point(run: &RunDir, job: &str, claim: &Claim) -> Option<(u64, Vec<u8>)> {
+    let mut trusted = claim.checkpoints.clone();
+    for s in own_segments(run, job, claim.epoch) {
+        for r in s.records {
+            if let Record::Checkpoint { cycle, crc, .. } = r {
+                trusted.push((cycle, crc));
+            }
+        }
+    }
+    let ckpts = run.checkpoints();
+    for (cycle, _) in ckpts.list(job) {
+        if !trusted.iter().any(|t| t.0 == cycle) {
+            tracing::warn!(job, cycle, "checkpoint has no record of this claim: not used");
+            continue;
+        }
+        match ckpts.load(job, cycle) {
+            Ok((payload, crc)) if trusted.contains(&(cycle, crc)) => return Some((cycle, payload)),
+            Ok((_, crc)) => tracing::warn!(job, cycle, "checkpoint is not the one recorded (CRC {crc:08x}): using an older one"),
+            Err(e) => tracing::warn!(job, cycle, "checkpoint is invalid ({e}): using an older one"),
+        }
+    }
+    None
 }
 
 /// Run the job to an outcome (see the module docs). Errors are about the run directory
 /// itself (no spec, unwritable): nothing could be recorded.
 pub async fn run(exec: Arc<dyn Executor>, cfg: WorkerConfig, flags: StopFlags) -> Result<WorkerExit, String> {
     let spec = cfg.run.read_spec(&cfg.job)?;
-    if finished(&cfg.run, &cfg.job) {
+    let claim = cfg.run.read_claim(&cfg.job)?;
+    if finished(&cfg.run, &cfg.job, claim.epoch) {
         return Ok(WorkerExit::AlreadyFinished);
     }
     let who = format!(
@@ -125,13 +161,14 @@ pub async fn run(exec: Arc<dyn Executor>, cfg: WorkerConfig, flags: StopFlags) -
     loop {
         tries += 1;
         let attempt = cfg.run.claim_attempt(&cfg.job, &who).map_err(|e| format!("claiming an attempt: {e}"))?;
-        match run_attempt(&exec, &cfg, &spec, &flags, attempt, &who).await? {
+        match run_attempt(&exec, &cfg, &spec, &claim, &flags, attempt, &who).await? {
             Attempt::Retry(e) if tries < MAX_TRIES => {
                 tracing::warn!(job = %cfg.job, attempt, "attempt failed, retrying from the newest checkpoint: {e}");
             }
             Attempt::Retry(e) => {
                 let error = format!("{e} (after {tries} attempts)");
-                write_end(&cfg, attempt, u32::MAX, &who, vec![Record::End(End::Failed { error: error.clone() })])?;
+                let end = vec![Record::End(End::Failed { error: error.clone() })];
+                write_end(&cfg, claim.epoch, attempt, u32::MAX, &who, end)?;
                 return Ok(WorkerExit::Failed(error));
             }
             Attempt::Exit(x) => return Ok(x),
@@ -146,8 +183,8 @@ enum Attempt {
 
 /// A segment of attempt `attempt` after the sink's last one (`seq = u32::MAX` only for the
 /// failure record written after the sink is gone: it sorts last).
-fn write_end(cfg: &WorkerConfig, attempt: u32, seq: u32, who: &str, records: Vec<Record>) -> Result<(), String> {
-    Segment { job: cfg.job.clone(), attempt, seq, resume_cycle: None, worker: who.to_string(), records }
+fn write_end(cfg: &WorkerConfig, epoch: i64, attempt: u32, seq: u32, who: &str, records: Vec<Record>) -> Result<(), String> {
+    Segment { job: cfg.job.clone(), epoch, attempt, seq, resume_cycle: None, worker: who.to_string(), records }
         .write(&cfg.run.results(&cfg.job))
         .map(|_| ())
 }
@@ -156,17 +193,18 @@ async fn run_attempt(
     exec: &Arc<dyn Executor>,
     cfg: &WorkerConfig,
     spec: &JobSpec,
+    claim: &Claim,
     flags: &StopFlags,
     attempt: u32,
     who: &str,
 ) -> Result<Attempt, String> {
     let ckpts = cfg.run.checkpoints();
-    let (c2, j2) = (ckpts.clone(), cfg.job.clone());
-    let resume = tokio::task::spawn_blocking(move || c2.load_newest_valid(&j2)).await.ok().flatten();
+    let (r2, j2, c2) = (cfg.run.clone(), cfg.job.clone(), claim.clone());
+    let resume = tokio::task::spawn_blocking(move || resume_point(&r2, &j2, &c2)).await.ok().flatten();
     let resume_cycle = resume.as_ref().map(|r| r.0);
     let results = cfg.run.results(&cfg.job);
     // Segment 1 names the resume point at once: ingestion trims a lost attempt's rows by it.
-    Segment { job: cfg.job.clone(), attempt, seq: 1, resume_cycle, worker: who.to_string(), records: vec![] }
+    Segment { job: cfg.job.clone(), epoch: claim.epoch, attempt, seq: 1, resume_cycle, worker: who.to_string(), records: vec![] }
         .write(&results)?;
     tracing::info!(job = %cfg.job, attempt, resume = ?resume_cycle, "worker starting job");
 
@@ -194,6 +232,7 @@ async fn run_attempt(
     };
     let mut sink = FileSink {
         job: cfg.job.clone(),
+        epoch: claim.epoch,
         attempt,
         seq: 1,
         who: who.to_string(),
@@ -294,6 +333,7 @@ struct Live {
 /// checkpoint (so the checkpoint never runs ahead of the rows) and at the end.
 struct FileSink {
     job: String,
+    epoch: i64,
     attempt: u32,
     /// Sequence number of the last segment written.
     seq: u32,
@@ -314,6 +354,7 @@ impl FileSink {
         self.seq += 1;
         let seg = Segment {
             job: self.job.clone(),
+            epoch: self.epoch,
             attempt: self.attempt,
             seq: self.seq,
             resume_cycle: None,

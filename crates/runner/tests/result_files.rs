@@ -54,6 +54,8 @@ async fn sent_to(db: &Path, c: &Campaign, run: &RunDir) -> Store {
         let spec: String = sqlx::query_scalar("SELECT spec FROM jobs WHERE id = ?").bind(&j.id).fetch_one(&store.read).await.unwrap();
         std::fs::create_dir_all(run.job_dir(&j.id)).unwrap();
         std::fs::write(run.spec(&j.id), spec).unwrap();
+        let epoch: i64 = sqlx::query_scalar("SELECT epoch FROM jobs WHERE id = ?").bind(&j.id).fetch_one(&store.read).await.unwrap();
+        backend::write_claim(&store.read, run, &j.id, epoch).await.unwrap();
     }
     store
 }
@@ -155,10 +157,10 @@ async fn interrupted_worker_resumes_and_a_lost_attempts_rows_are_trimmed() {
 
     // A lost attempt: rows past its last checkpoint, then it died (as if SIGKILLed).
     let bogus = Extract { cycle: ck + 5, sigma_n: Some(1.0), ..Default::default() };
-    Segment { job: job.clone(), attempt: 2, seq: 1, resume_cycle: Some(ck), worker: "lost".into(), records: vec![] }
+    Segment { job: job.clone(), epoch: 1, attempt: 2, seq: 1, resume_cycle: Some(ck), worker: "lost".into(), records: vec![] }
         .write(&run.results(&job))
         .unwrap();
-    Segment { job: job.clone(), attempt: 2, seq: 2, resume_cycle: None, worker: "lost".into(), records: vec![Record::Extract(Box::new(bogus), vec![])] }
+    Segment { job: job.clone(), epoch: 1, attempt: 2, seq: 2, resume_cycle: None, worker: "lost".into(), records: vec![Record::Extract(Box::new(bogus), vec![])] }
         .write(&run.results(&job))
         .unwrap();
     std::fs::write(run.attempts(&job).join("0002"), "lost").unwrap();
@@ -225,5 +227,63 @@ async fn a_time_limit_stop_without_progress_fails_instead_of_requeueing_forever(
     let last = segment::list(&run.results(&job)).pop().unwrap().2;
     let (seg, _) = Segment::decode(&std::fs::read(last).unwrap()).unwrap();
     assert!(matches!(seg.end(), Some(End::Failed { .. })));
+    store.close().await.unwrap();
+}
+
+/// The fence: a task Slurm reported ended (NODE_FAIL) whose process wrote on — a segment with
+/// rows past its checkpoint and a newer checkpoint — after the job was released and claimed by
+/// a local worker, and again after the job was submitted anew. Its rows are refused, its
+/// checkpoint is never resumed from, and the job still ends equal to an uninterrupted run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stale_tasks_segments_and_checkpoints_are_refused_after_the_job_is_claimed_again() {
+    use disco_runner::slurm::cli::TaskInfo;
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.3]", 400);
+    let want = local_reference(d.path(), &c).await;
+    let run = RunDir::new(d.path().join("run")).unwrap();
+    let store = sent_to(&d.path().join("s.sqlite"), &c, &run).await;
+    let job = c.jobs[0].id.clone();
+    let exec = Arc::new(PrngExec { nap: Duration::from_millis(2) });
+    interrupted_after(&exec, &run, &job, Duration::from_millis(25)).await;
+    let (ck, payload) = run.checkpoints().load_newest_valid(&job).unwrap();
+    backend::ingest_all(&store).await.unwrap();
+    let info = TaskInfo { state: "NODE_FAIL".into(), reason: None, node: None, elapsed: None, requeues: 0 };
+    let released = store.writer.slurm(SlurmOp::View { tasks: vec![(job.clone(), "424242_0".into(), info)] }).await.unwrap();
+    assert_eq!(released, 1);
+    // A local worker claims it (epoch 2 after the submission's 1).
+    let claimed = store.writer.claim("host:1:ab", 60_000, None, vec![]).await.unwrap().expect("released: claimable");
+    assert_eq!(claimed.lease.epoch, 2);
+
+    // The stale task writes on, under its claim (epoch 1).
+    let stale_claim = run.read_claim(&job).unwrap();
+    assert_eq!(stale_claim.epoch, 1);
+    let meta = run.checkpoints().write(&job, ck + 10, &payload).unwrap();
+    let bogus = Extract { cycle: ck + 5, sigma_n: Some(1.0), ..Default::default() };
+    std::fs::write(run.attempts(&job).join("0002"), "stale").unwrap();
+    let stale = |seq, resume_cycle, records| Segment { job: job.clone(), epoch: 1, attempt: 2, seq, resume_cycle, worker: "stale".into(), records };
+    stale(1, Some(ck), vec![]).write(&run.results(&job)).unwrap();
+    let ckrec = Record::Checkpoint { cycle: ck + 10, path: meta.path.display().to_string(), crc: meta.crc, bytes: meta.bytes };
+    stale(2, None, vec![Record::Extract(Box::new(bogus), vec![]), ckrec]).write(&run.results(&job)).unwrap();
+    let before = results(&store).await;
+    assert_eq!(backend::ingest_all(&store).await.unwrap().ingested, 0, "refused");
+    assert_eq!(results(&store).await, before, "no row of the stale task stored, none of ours trimmed");
+    assert_eq!(dump(&store, &format!("SELECT COUNT(*) FROM checkpoints WHERE cycle = {}", ck + 10)).await, vec!["0".to_string()]);
+    assert_eq!(dump(&store, "SELECT COUNT(*) FROM result_segments WHERE attempt = 2").await, vec!["2".to_string()], "read once");
+    assert_eq!(dump(&store, "SELECT status || ' ' || lease_owner FROM jobs").await, vec!["running host:1:ab".to_string()]);
+
+    // The local worker gives it back; it is submitted again (epoch 3) and its task finishes it
+    // from the trusted checkpoint, not the stale one.
+    store.writer.finish(&claimed.lease, disco_runner::queue::Outcome::Interrupted).await.unwrap();
+    let owner = "slurm-submit:again".to_string();
+    store.writer.slurm(SlurmOp::Reserve { campaign: c.name.clone(), owner: owner.clone(), auto: None }).await.unwrap();
+    let t = Submitted { job: job.clone(), run_dir: run.root().display().to_string(), array_job: 424243, task: 0 };
+    store.writer.slurm(SlurmOp::Submitted { reserved_by: owner, tasks: vec![t] }).await.unwrap();
+    backend::write_claim(&store.read, &run, &job, 3).await.unwrap();
+    assert_eq!(worker::run(exec, wcfg(&run, &job), StopFlags::default()).await.unwrap(), WorkerExit::Done);
+    let seg = std::fs::read(run.results(&job).join(Segment::file_name(3, 1))).unwrap();
+    assert_eq!(Segment::decode(&seg).unwrap().0.resume_cycle, Some(ck), "resumed from the trusted checkpoint");
+    backend::ingest_all(&store).await.unwrap();
+    assert_eq!(dump(&store, "SELECT status FROM jobs").await, vec!["done".to_string()]);
+    assert_eq!(results(&store).await, want, "equal to the uninterrupted local run");
     store.close().await.unwrap();
 }

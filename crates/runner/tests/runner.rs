@@ -11,7 +11,7 @@ use common::{PrngExec, write_campaign};
 use disco_runner::scheduler::{self, Mode, RunConfig};
 use disco_runner::store::{self, Store};
 use disco_runner::table::Table;
-use disco_runner::{Extract, query, queue};
+use disco_runner::{Executor, Extract, JobError, JobSink, JobSpec, JobSummary, query, queue};
 
 fn cfg(workers: usize) -> RunConfig {
     RunConfig {

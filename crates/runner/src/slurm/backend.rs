@@ -71,7 +71,7 @@ pub async fn submit(store: &Store, c: &Campaign, s: &SlurmSettings, auto: Option
     let run = RunDir::new(&s.run_dir).map_err(|e| BackendError::RunDir(s.run_dir.clone(), e.to_string()))?;
     let owner = format!("slurm-submit:{}:{}", std::process::id(), store::now_ms());
     store.writer.slurm(SlurmOp::Reserve { campaign: c.name.clone(), owner: owner.clone(), auto }).await?;
-    let rows = sqlx::query("SELECT id, spec FROM jobs WHERE lease_owner = ? ORDER BY seq")
+    let rows = sqlx::query("SELECT id, spec, epoch FROM jobs WHERE lease_owner = ? ORDER BY seq")
         .bind(&owner)
         .fetch_all(&store.read)
         .await
@@ -99,10 +99,12 @@ async fn send(
     for r in rows {
         let id: String = r.try_get("id").map_err(StoreError::from)?;
         let spec: String = r.try_get("spec").map_err(StoreError::from)?;
+        let epoch: i64 = r.try_get("epoch").map_err(StoreError::from)?;
         crate::rundir::check_job_id(&id).map_err(rd_err)?;
         // The stored spec, byte for byte: what a local worker would run.
         crate::atomic_file::write_atomic(&run.spec(&id), spec.as_bytes()).map_err(|e| rd_err(e.to_string()))?;
         carry_local_checkpoint(&local, &run.checkpoints(), &id);
+        write_claim(&store.read, run, &id, epoch).await?;
         ids.push(id);
     }
     std::fs::create_dir_all(run.slurm()).map_err(|e| rd_err(e.to_string()))?;
@@ -122,6 +124,21 @@ async fn send(
         out.push(ArraySubmitted { array_job, script: path, jobs });
     }
     Ok(out)
+}
+
+/// Hand the task its claim: the job's epoch, and the checkpoints the database trusts (recorded,
+/// with every extract row they depend on still stored), the only ones besides its own it may
+/// resume from.
+pub async fn write_claim(read: &SqlitePool, run: &RunDir, job: &str, epoch: i64) -> R<()> {
+    let mut checkpoints = Vec::new();
+    for (cycle, crc, need) in store::checkpoint_records(read, job).await? {
+        let have = store::extracts_upto(read, job, cycle).await?;
+        if need.is_none_or(|n| have >= n) {
+            checkpoints.push((cycle, crc));
+        }
+    }
+    let claim = crate::rundir::Claim { epoch, checkpoints };
+    run.write_claim(job, &claim).map_err(|e| BackendError::RunDir(run.root().to_path_buf(), e.to_string()))
 }
 
 /// A job that ran locally for a while continues on Slurm from its newest local checkpoint
