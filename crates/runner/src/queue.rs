@@ -408,12 +408,14 @@ pub async fn retry_failed(conn: &mut SqliteConnection, campaign: Option<&str>, n
     Ok(q.execute(&mut *conn).await?.rows_affected())
 }
 
-/// Release the running jobs of `owners` (processes known to be gone): they stay `running`
-/// with no owner, which [`claim`] takes over at once. Returns how many jobs were freed.
+/// Release the unfinished jobs of `owners` (processes known to be gone): running ones stay
+/// `running` with no owner, which [`claim`] takes over at once; queued and interrupted ones
+/// reserved by a submission that died before handing them to Slurm become claimable again.
+/// Returns how many jobs were freed.
 pub async fn expire_leases(conn: &mut SqliteConnection, owners: &[String]) -> R<u64> {
     let mut n = 0;
     for o in owners {
-        n += sqlx::query("UPDATE jobs SET lease_owner = NULL WHERE status = 'running' AND lease_owner = ?")
+        n += sqlx::query("UPDATE jobs SET lease_owner = NULL WHERE status IN ('queued', 'running', 'interrupted') AND lease_owner = ?")
             .bind(o)
             .execute(&mut *conn)
             .await?
@@ -422,9 +424,13 @@ pub async fn expire_leases(conn: &mut SqliteConnection, owners: &[String]) -> R<
     Ok(n)
 }
 
-/// Owners of the leases of running jobs (read side).
+/// Owners holding unfinished jobs, Slurm tasks aside (read side): local pools and
+/// submissions, each with a lock file that tells whether it is still there.
 pub async fn lease_owners(pool: &SqlitePool) -> R<Vec<String>> {
-    sqlx::query_scalar("SELECT DISTINCT lease_owner FROM jobs WHERE status = 'running' AND lease_owner IS NOT NULL")
+    sqlx::query_scalar(
+        "SELECT DISTINCT lease_owner FROM jobs WHERE status IN ('queued', 'running', 'interrupted')
+           AND lease_owner IS NOT NULL AND lease_owner NOT LIKE 'slurm:%'",
+    )
         .fetch_all(pool)
         .await
 }

@@ -443,6 +443,11 @@ impl Store {
         Ok(Store { path: path.to_path_buf(), writer: Writer { tx }, read, writer_task: Some(task) })
     }
 
+    /// Lock files of the processes working on this database (`owner.rs`).
+    pub fn owners_dir(&self) -> PathBuf {
+        data_dir(&self.path).join("owners")
+    }
+
     pub fn checkpoints(&self) -> CheckpointDir {
         CheckpointDir::new(data_dir(&self.path).join("checkpoints"))
     }

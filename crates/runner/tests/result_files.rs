@@ -287,3 +287,29 @@ async fn a_stale_tasks_segments_and_checkpoints_are_refused_after_the_job_is_cla
     assert_eq!(results(&store).await, want, "equal to the uninterrupted local run");
     store.close().await.unwrap();
 }
+
+/// A submission that died between reserving its jobs and handing them to Slurm (killed while
+/// sbatch ran) leaves its lock file unlocked: the next local run releases the reservation and
+/// runs the jobs, instead of waiting for them forever.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn jobs_reserved_by_a_submission_that_died_are_released_and_run() {
+    use disco_runner::owner::OwnerFile;
+    let d = tempfile::tempdir().unwrap();
+    let (_, c) = write_campaign(d.path(), "[0.3]", 200);
+    let store = Store::open(&d.path().join("s.sqlite")).await.unwrap();
+    store.submit(&c).await.unwrap();
+    let owner = "slurm-submit:host:1:ab".to_string();
+    let lock = OwnerFile::create(&store.owners_dir(), &owner, "submit", 0).unwrap();
+    store.writer.slurm(SlurmOp::Reserve { campaign: c.name.clone(), owner: owner.clone(), auto: None }).await.unwrap();
+    assert_eq!(dump(&store, "SELECT lease_owner FROM jobs").await, vec![owner.clone()]);
+    // The process dies: the kernel drops its lock, the file stays.
+    let path = store.owners_dir().join(format!("{owner}.lock"));
+    let kept = std::fs::read(&path).unwrap();
+    drop(lock);
+    std::fs::write(&path, kept).unwrap();
+    let run = scheduler::run(&store, Arc::new(PrngExec { nap: Duration::ZERO }), local_cfg());
+    let report = tokio::time::timeout(Duration::from_secs(30), run).await.expect("the run did not wait forever").unwrap();
+    assert_eq!(report.done, 1, "{report:?}");
+    assert_eq!(dump(&store, "SELECT status FROM jobs").await, vec!["done".to_string()]);
+    store.close().await.unwrap();
+}

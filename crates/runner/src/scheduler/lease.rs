@@ -19,8 +19,9 @@ use crate::queue::{self, Lease};
 use crate::store::{StoreError, Writer};
 
 /// Release the jobs of owners whose lock file shows they are gone (killed -9, crashed): a
-/// re-run after a crash resumes at once instead of waiting out the lease.
-pub(super) async fn reap_dead_owners(writer: &Writer, read: &SqlitePool, me: &str, owners_dir: &Path) -> Result<(), StoreError> {
+/// re-run after a crash resumes at once instead of waiting out the lease, and jobs reserved by
+/// a submission that died before sbatch answered can be run or submitted again.
+pub(crate) async fn reap_dead_owners(writer: &Writer, read: &SqlitePool, me: &str, owners_dir: &Path) -> Result<(), StoreError> {
     let owners = queue::lease_owners(read).await?;
     let dead: Vec<String> = owners
         .into_iter()

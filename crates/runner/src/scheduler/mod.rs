@@ -28,13 +28,14 @@ use std::time::{Duration, Instant};
 
 pub use config::{Mode, RunConfig, RunReport};
 pub use signals::spawn_signal_handler;
+pub(crate) use lease::reap_dead_owners;
 
 use crate::executor::Executor;
 use sqlx::SqlitePool;
 
 use crate::owner::OwnerFile;
 use crate::queue;
-use crate::store::{Store, StoreError, data_dir};
+use crate::store::{Store, StoreError};
 use progress::Bars;
 use shared::Shared;
 
@@ -50,7 +51,7 @@ pub async fn run(store: &Store, exec: Arc<dyn Executor>, cfg: RunConfig) -> Resu
         None
     };
     let owner = crate::owner::owner_id();
-    let owners = data_dir(&store.path).join("owners");
+    let owners = store.owners_dir();
     let workers = cfg.workers.max(1);
     let owner_file = OwnerFile::create(&owners, &owner, cfg.mode_name(), workers)
         .map_err(|e| StoreError::Other(format!("creating the lock file of this process in {}: {e}", owners.display())))?;

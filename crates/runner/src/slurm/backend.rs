@@ -69,7 +69,14 @@ pub fn plan_scripts(s: &SlurmSettings, campaign: &str, jobs: &[String], max_arra
 /// jobs submitted `max_submits` times).
 pub async fn submit(store: &Store, c: &Campaign, s: &SlurmSettings, auto: Option<i64>) -> R<Vec<ArraySubmitted>> {
     let run = RunDir::new(&s.run_dir).map_err(|e| BackendError::RunDir(s.run_dir.clone(), e.to_string()))?;
-    let owner = format!("slurm-submit:{}:{}", std::process::id(), store::now_ms());
+    // The reservation's owner has a lock file like a local pool's: if this process dies before
+    // it hands the jobs to their tasks (or gives them back), the next run, daemon or submit
+    // sees the lock free and releases them.
+    let owner = format!("slurm-submit:{}", crate::owner::owner_id());
+    let owners = store.owners_dir();
+    let _lock = crate::owner::OwnerFile::create(&owners, &owner, "submit", 0)
+        .map_err(|e| StoreError::Other(format!("creating the lock file of this process in {}: {e}", owners.display())))?;
+    crate::scheduler::reap_dead_owners(&store.writer, &store.read, &owner, &owners).await?;
     store.writer.slurm(SlurmOp::Reserve { campaign: c.name.clone(), owner: owner.clone(), auto }).await?;
     let rows = sqlx::query("SELECT id, spec, epoch FROM jobs WHERE lease_owner = ? ORDER BY seq")
         .bind(&owner)
