@@ -230,6 +230,9 @@ fn slurm_requeue_mid_job_resumes_from_its_checkpoint() {
     wait_for_checkpoint(&run, &job, Duration::from_secs(120));
     let rows = status(&db);
     assert_eq!(find(&rows, &job)["status"], "running", "{rows:#?}");
+    // Issue 10: the phase of a job on Slurm shows too (from the worker's progress file).
+    let phase = find(&rows, &job)["phase"].clone();
+    assert!(phase == "preparing" || phase == "loading", "phase of a running Slurm job: {rows:#?}");
     let sid = slurm_id(&rows, &job);
     scontrol(&["requeue", &sid]);
     let rows = wait_for(&db, "the requeued task", Duration::from_secs(240), all_done);

@@ -55,7 +55,8 @@ pub enum SlurmOp {
     /// Ingest one segment: 1, or 0 if it was ingested before.
     Segment(SegmentIn),
     /// A running attempt's progress file.
-    Progress { job: String, cycle: u64, cycles_total: u64 },
+    /// `phase` and `stage` as the worker's progress file names them (`None`: unchanged).
+    Progress { job: String, cycle: u64, cycles_total: u64, phase: Option<String>, stage: Option<String> },
     /// What squeue/sacct said: (job, slurm id, info); how many jobs were released.
     View { tasks: Vec<(String, String, TaskInfo)> },
 }
@@ -93,8 +94,8 @@ pub(crate) async fn apply(conn: &mut SqliteConnection, op: &SlurmOp, now: i64) -
             n
         }
         SlurmOp::Segment(s) => ingest_segment(conn, s, now).await? as u64,
-        SlurmOp::Progress { job, cycle, cycles_total } => {
-            queue::slurm_progress(conn, job, *cycle, *cycles_total, now).await?;
+        SlurmOp::Progress { job, cycle, cycles_total, phase, stage } => {
+            queue::slurm_progress(conn, job, *cycle, *cycles_total, phase.as_deref(), stage.as_deref(), now).await?;
             0
         }
         SlurmOp::View { tasks } => {
@@ -160,7 +161,9 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
                     store::put_sample(conn, key, &sample, data, false, now).await?;
                 }
             }
-            Record::Progress { cycle, cycles_total } => queue::slurm_progress(conn, job, *cycle, *cycles_total, now).await?,
+            Record::Progress { cycle, cycles_total } => {
+                queue::slurm_progress(conn, job, *cycle, *cycles_total, None, None, now).await?
+            }
             Record::End(end) => queue::slurm_end(conn, job, end, now).await?,
         }
     }

@@ -528,6 +528,7 @@ pub async fn slurm_assign(conn: &mut SqliteConnection, job: &str, reserved_by: &
 pub async fn slurm_started(conn: &mut SqliteConnection, job: &str, now: i64) -> R<()> {
     sqlx::query(sqlx::AssertSqlSafe(format!(
         "UPDATE jobs SET status = 'running', attempts = attempts + 1, started_at = COALESCE(started_at, ?1),
+           phase = 'starting', stage = NULL, cycle = 0, cycles_total = NULL,
            heartbeat = ?1, updated_at = ?1 WHERE id = ?2{SLURM_HELD}"
     )))
     .bind(now)
@@ -537,14 +538,26 @@ pub async fn slurm_started(conn: &mut SqliteConnection, job: &str, now: i64) -> 
     Ok(())
 }
 
-/// Progress of a running attempt.
-pub async fn slurm_progress(conn: &mut SqliteConnection, job: &str, cycle: u64, cycles_total: u64, now: i64) -> R<()> {
+/// Progress of a running attempt: cycles within its phase (`cycles_total` 0: not known), and
+/// the phase and stage when the worker said (`None`: unchanged).
+pub async fn slurm_progress(
+    conn: &mut SqliteConnection,
+    job: &str,
+    cycle: u64,
+    cycles_total: u64,
+    phase: Option<&str>,
+    stage: Option<&str>,
+    now: i64,
+) -> R<()> {
     sqlx::query(
-        "UPDATE jobs SET cycle = ?, cycles_total = ?, heartbeat = ?, updated_at = ?
+        "UPDATE jobs SET cycle = ?, cycles_total = NULLIF(?, 0), phase = COALESCE(?, phase), stage = COALESCE(?, stage),
+           heartbeat = ?, updated_at = ?
          WHERE id = ? AND status = 'running' AND lease_owner LIKE 'slurm:%'",
     )
     .bind(cycle as i64)
     .bind(cycles_total as i64)
+    .bind(phase)
+    .bind(stage.filter(|s| !s.is_empty()))
     .bind(now)
     .bind(now)
     .bind(job)

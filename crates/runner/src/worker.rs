@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::checkpoint::CheckpointDir;
-use crate::executor::{Executor, JobError, JobSink, MakeSample, panic_message};
+use crate::executor::{Executor, JobError, JobSink, MakeSample, Phase, panic_message};
 use crate::results::{Extract, Histogram, StageEvent};
 use crate::rundir::{Claim, RunDir};
 use crate::segment::{self, End, Record, Segment, StopReason};
@@ -209,17 +209,26 @@ async fn run_attempt(
     tracing::info!(job = %cfg.job, attempt, resume = ?resume_cycle, "worker starting job");
 
     // Progress counts within the executor's phase (as `disco status` shows it).
-    let live = Arc::new(Live { cycle: AtomicU64::new(0), total: AtomicU64::new(0) });
+    let live = Arc::new(Live {
+        cycle: AtomicU64::new(0),
+        total: AtomicU64::new(0),
+        phase: Default::default(),
+        changed: AtomicBool::new(false),
+    });
     let done = Arc::new(AtomicBool::new(false));
     let ticker = {
         let (live, done, path) = (live.clone(), done.clone(), cfg.run.progress(&cfg.job));
         tokio::spawn(async move {
             let mut last = Instant::now() - Duration::from_secs(10);
             while !done.load(Ordering::SeqCst) {
-                if last.elapsed() >= Duration::from_secs(2) {
+                // Every 2 s, and at once when the phase changes.
+                if live.changed.swap(false, Ordering::SeqCst) || last.elapsed() >= Duration::from_secs(2) {
                     last = Instant::now();
+                    let (phase, stage) = live.phase.lock().map(|g| g.clone()).unwrap_or_default();
                     let p = serde_json::json!({
                         "attempt": attempt,
+                        "phase": phase.map(|p| p.as_str()),
+                        "stage": stage,
                         "cycle": live.cycle.load(Ordering::Relaxed),
                         "cycles_total": live.total.load(Ordering::Relaxed),
                         "updated_ms": crate::store::now_ms(),
@@ -325,8 +334,12 @@ async fn requeue(task: &str) {
 }
 
 struct Live {
+    /// Within the phase, as `disco status` shows it.
     cycle: AtomicU64,
     total: AtomicU64,
+    phase: std::sync::Mutex<(Option<Phase>, String)>,
+    /// The phase or stage changed since the progress file was written.
+    changed: AtomicBool,
 }
 
 /// The [`JobSink`] of a worker: rows are buffered and written as a segment before each
@@ -414,6 +427,19 @@ impl JobSink for FileSink {
 
     fn stage(&mut self, ev: StageEvent) {
         self.buffer.push(Record::Stage(ev));
+    }
+
+    fn phase(&mut self, phase: Phase, stage: &str) {
+        if let Ok(mut g) = self.live.phase.lock()
+            && (g.0 != Some(phase) || g.1 != stage)
+        {
+            if g.0 != Some(phase) {
+                self.live.cycle.store(0, Ordering::Relaxed);
+                self.live.total.store(0, Ordering::Relaxed);
+            }
+            *g = (Some(phase), stage.to_string());
+            self.live.changed.store(true, Ordering::SeqCst);
+        }
     }
 
     fn should_stop(&self) -> bool {

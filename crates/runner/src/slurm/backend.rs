@@ -227,9 +227,9 @@ pub async fn ingest_all(store: &Store) -> Result<FollowReport, StoreError> {
             sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?").bind(&job).fetch_optional(&store.read).await?;
         if t.try_get::<i64, _>("active")? == 1
             && status.as_deref() == Some("running")
-            && let Some((cycle, total)) = read_progress(&run.progress(&job))
+            && let Some((cycle, total, phase, stage)) = read_progress(&run.progress(&job))
         {
-            store.writer.slurm(SlurmOp::Progress { job: job.clone(), cycle, cycles_total: total }).await?;
+            store.writer.slurm(SlurmOp::Progress { job: job.clone(), cycle, cycles_total: total, phase, stage }).await?;
         }
     }
     Ok(rep)
@@ -271,9 +271,13 @@ async fn ingest_job(store: &Store, run: &RunDir, job: &str, done: &HashSet<Strin
     Ok(n)
 }
 
-fn read_progress(p: &Path) -> Option<(u64, u64)> {
+/// (cycle, cycles_total, phase, stage) of a worker's progress file; a phase name this build
+/// does not know is left out.
+fn read_progress(p: &Path) -> Option<(u64, u64, Option<String>, Option<String>)> {
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).ok()?).ok()?;
-    Some((v.get("cycle")?.as_u64()?, v.get("cycles_total")?.as_u64()?))
+    let phase = v.get("phase").and_then(|p| p.as_str()).and_then(crate::executor::Phase::parse).map(|p| p.as_str().to_string());
+    let stage = v.get("stage").and_then(|s| s.as_str()).map(str::to_string);
+    Some((v.get("cycle")?.as_u64()?, v.get("cycles_total")?.as_u64()?, phase, stage))
 }
 
 /// `disco cancel` of a job held by a Slurm task: scancel it (the worker checkpoints on the
