@@ -479,6 +479,9 @@ impl Executor for PhysicsExecutor {
             let cycle = st.run.cycle();
             let k = st.run.stage.min(n_stages.saturating_sub(1));
             sink.phase(Phase::Loading, &format!("{}/{n_stages} {}", k + 1, stage_name(&st.run, k)));
+            // With the phase (which resets the counts): a status never shows the loading without
+            // its total while the first slice runs (seconds on a loaded machine).
+            sink.progress(cycle - st.load_start, st.cycles_total.max(cycle) - st.load_start);
             if sink.should_stop() {
                 sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
                 return Err(JobError::Interrupted);
