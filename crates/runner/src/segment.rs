@@ -83,6 +83,17 @@ pub struct Segment {
     pub records: Vec<Record>,
 }
 
+/// Format 1: [`Segment`] without the epoch.
+#[derive(Deserialize)]
+struct SegmentV1 {
+    job: String,
+    attempt: u32,
+    seq: u32,
+    resume_cycle: Option<u64>,
+    worker: String,
+    records: Vec<Record>,
+}
+
 impl Segment {
     pub fn end(&self) -> Option<&End> {
         self.records.iter().rev().find_map(|r| if let Record::End(e) = r { Some(e) } else { None })
@@ -97,8 +108,15 @@ impl Segment {
         Ok(atomic_file::frame(MAGIC, VERSION, &payload))
     }
 
-    /// Decode and verify; returns the segment and the file's CRC.
+    /// Decode and verify; returns the segment and the file's CRC. A format-1 segment (written
+    /// by a build before the epoch fence, for a job claimed before it) reads as epoch 0, the
+    /// epoch the schema upgrade gives such jobs: results in flight across the upgrade are kept.
     pub fn decode(b: &[u8]) -> Result<(Segment, u32), String> {
+        if let Ok((payload, crc)) = atomic_file::unframe(MAGIC, 1, b) {
+            let v1: SegmentV1 = postcard::from_bytes(payload).map_err(|e| format!("undecodable: {e}"))?;
+            let SegmentV1 { job, attempt, seq, resume_cycle, worker, records } = v1;
+            return Ok((Segment { job, epoch: 0, attempt, seq, resume_cycle, worker, records }, crc));
+        }
         let (payload, crc) = atomic_file::unframe(MAGIC, VERSION, b)?;
         let s: Segment = postcard::from_bytes(payload).map_err(|e| format!("undecodable: {e}"))?;
         Ok((s, crc))
@@ -161,6 +179,26 @@ mod tests {
         let Record::Extract(e, _) = &back.records[0] else { panic!() };
         assert_eq!(e.eps_t.unwrap().to_bits(), (0.1f64 + 0.2).to_bits());
         assert!(matches!(back.end(), Some(End::Interrupted { requeued: true, .. })));
+    }
+
+    /// A segment written by the build before the fence (format 1: no epoch field) reads as
+    /// epoch 0.
+    #[test]
+    fn a_format_1_segment_reads_as_epoch_0() {
+        #[derive(Serialize)]
+        struct V1<'a> {
+            job: &'a str,
+            attempt: u32,
+            seq: u32,
+            resume_cycle: Option<u64>,
+            worker: &'a str,
+            records: &'a [Record],
+        }
+        let s = seg(1, 2);
+        let v1 = V1 { job: &s.job, attempt: 1, seq: 2, resume_cycle: s.resume_cycle, worker: &s.worker, records: &s.records };
+        let img = atomic_file::frame(MAGIC, 1, &postcard::to_stdvec(&v1).unwrap());
+        let (back, _) = Segment::decode(&img).unwrap();
+        assert_eq!(back, Segment { epoch: 0, ..s });
     }
 
     #[test]

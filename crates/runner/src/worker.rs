@@ -147,7 +147,14 @@ pub fn resume_point(run: &RunDir, job: &str, claim: &Claim) -> Option<(u64, Vec<
 /// itself (no spec, unwritable): nothing could be recorded.
 pub async fn run(exec: Arc<dyn Executor>, cfg: WorkerConfig, flags: StopFlags) -> Result<WorkerExit, String> {
     let spec = cfg.run.read_spec(&cfg.job)?;
-    let claim = cfg.run.read_claim(&cfg.job)?;
+    let claim = if cfg.run.claim(&cfg.job).exists() {
+        cfg.run.read_claim(&cfg.job)?
+    } else {
+        // Submitted by a build before the fence: such jobs have epoch 0 after the schema
+        // upgrade, and the format-1 segments of their earlier attempts read as epoch 0.
+        tracing::warn!(job = %cfg.job, "no claim.json in the run directory (submitted by an older disco): claim 0");
+        Claim { epoch: 0, checkpoints: vec![] }
+    };
     if finished(&cfg.run, &cfg.job, claim.epoch) {
         return Ok(WorkerExit::AlreadyFinished);
     }
