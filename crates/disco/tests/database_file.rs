@@ -140,12 +140,19 @@ fn read_only_commands_work_in_a_read_only_folder_and_writing_ones_say_why_they_c
 /// A database with only the first `n` migrations applied, as an older disco left it, with
 /// one job.
 fn old_database(path: &Path, n: usize) {
+    database_of(path, |i, _| i < n)
+}
+
+/// A database with the migrations `keep` (position, file name) selects applied, and one job.
+fn database_of(path: &Path, keep: impl Fn(usize, &str) -> bool) {
     let migrations = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
     let old = tempfile::tempdir().unwrap();
     let mut files: Vec<_> = std::fs::read_dir(&migrations).unwrap().flatten().map(|e| e.path()).collect();
     files.sort();
-    for f in files.iter().take(n) {
-        std::fs::copy(f, old.path().join(f.file_name().unwrap())).unwrap();
+    for (i, f) in files.iter().enumerate() {
+        if keep(i, f.file_name().unwrap().to_str().unwrap()) {
+            std::fs::copy(f, old.path().join(f.file_name().unwrap())).unwrap();
+        }
     }
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
@@ -191,6 +198,20 @@ fn an_older_database_is_upgraded_by_a_read_only_command_or_the_versions_are_name
     let err = stderr(&out);
     let needs = format!("needs {}", disco_runner::dbfile::known_version());
     assert!(err.contains("schema version 2") && err.contains(&needs), "{err}");
+}
+
+/// A database of the build before issue 10 (every migration but 0006, 0007 included) is
+/// upgraded, although its newest version is this build's: versions are compared one by one.
+#[test]
+fn a_database_lacking_a_migration_older_than_its_newest_is_upgraded() {
+    let d = tempfile::tempdir().unwrap();
+    let db = d.path().join("main.sqlite");
+    database_of(&db, |_, name| !name.starts_with("0006"));
+    let out = ok(&["status", "--db", s(&db), "--format", "json"]);
+    assert!(stderr(&out).contains("upgraded database"), "{}", stderr(&out));
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows[0]["status"], "done", "{rows}");
+    assert_eq!(statuses(&db), vec!["done"]);
 }
 
 #[test]
