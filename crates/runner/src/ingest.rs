@@ -13,9 +13,8 @@ use crate::slurm::cli::TaskInfo;
 use crate::store;
 
 /// A task in its final state is released at once when its job already has an outcome;
-/// one whose worker left none (SIGKILL, node lost), or that Slurm does not list yet, only
-/// after this long, so that result files still in flight on a network filesystem (NFS caches
-/// directory listings) are not missed, and Slurm's accounting has caught up.
+/// one whose worker left none (SIGKILL, node lost) only after this long, so that result files
+/// still in flight on a network filesystem (NFS caches directory listings) are not missed.
 pub const RELEASE_GRACE_MS: i64 = 30_000;
 
 /// One job handed to one array task.
@@ -215,10 +214,7 @@ async fn apply_view(conn: &mut SqliteConnection, job: &str, sid: &str, info: &Ta
         .await?;
     let ended_at: i64 = row.try_get::<Option<i64>, _>("ended_at")?.unwrap_or(now);
     let status: String = row.try_get("status")?;
-    // UNKNOWN: neither squeue nor sacct lists the task yet (a task cancelled within a second
-    // or two of its start, before slurmdbd has its record). Its real end (CANCELLED, which a
-    // waiting `disco run` must not resubmit) is known a moment later: wait for it too.
-    if (status == "running" || info.state == "UNKNOWN") && now - ended_at < RELEASE_GRACE_MS {
+    if status == "running" && now - ended_at < RELEASE_GRACE_MS {
         return Ok(false);
     }
     let note = format!("Slurm task {sid} ended {} without a result from its worker", info.state);
