@@ -1,34 +1,83 @@
 #!/usr/bin/env bash
-# Engine throughput for N = 1e3, 1e4, 1e5 discs (dense thesis-like periodic samples), on 1 and
-# 2 threads, with the cost per cycle and its log-log slope against N (1 = linear).
-# Usage: scripts/bench.sh [cycles_for_1e3]   (larger N get proportionally fewer cycles)
+# The engine's goal table: disc-cycles/s of dense thesis-like periodic samples of 1e3 to 1e6
+# discs on 1 and 2 threads, medians of ROUNDS interleaved rounds, beside the goals; the time
+# per phase of the cycle on 1 and 2 threads; memory at 1e6 discs; and the check that a run
+# of 1e5 discs (shaken, so that contacts slide and the neighbour list rebuilds) ends in the
+# same bits on 1, 2 and 3 threads.
+#
+# Usage: scripts/bench.sh [ROUNDS]                       (default 3 rounds; about 3 minutes)
+#        BASELINE=/path/to/other/disco scripts/bench.sh  (adds that build's rates, timed in the
+#                                                         same rounds, and the ratio)
+# The machine's load is printed: on a shared machine, compare builds in one run (BASELINE).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p disco
-c0=${1:-20000}
-rows=()
-printf '%8s %7s %8s %9s %14s %12s %9s\n' discs threads cycles wall_s disc_cycles/s ms/cycle contacts
-for n in 1000 10000 100000; do
-  cycles=$(( c0 * 1000 / n )); [ "$cycles" -lt 200 ] && cycles=200
-  for t in 1 2; do
-    [ "$n" -lt 100000 ] && [ "$t" -eq 2 ] && continue
-    j=$(./target/release/disco bench --discs "$n" --cycles "$cycles" --threads "$t" --format json)
-    python3 - "$j" <<'PY'
-import json, sys
-r = json.loads(sys.argv[1])
-print(f"{r['discs']:8d} {r['threads']:7d} {r['cycles']:8d} {r['wall_s']:9.3f} {r['disc_cycles_per_s']:14.3e} {1e3*r['wall_s']/r['cycles']:12.4f} {r['contacts']:9d}")
-PY
-    rows+=("$j")
-  done
-done
-python3 - "${rows[@]}" <<'PY'
-import json, math, sys
-r = [json.loads(a) for a in sys.argv[1:]]
-one = [x for x in r if x['threads'] == 1]
-a, b = one[0], one[-1]
-ca, cb = a['wall_s'] / a['cycles'], b['wall_s'] / b['cycles']
-print(f"slope d log(cost/cycle) / d log N, 1e3 -> 1e5: {math.log(cb / ca) / math.log(b['discs'] / a['discs']):.3f}")
-t2 = [x for x in r if x['threads'] == 2]
-if t2:
-    print(f"2 threads on {t2[0]['discs']} discs: {t2[0]['disc_cycles_per_s'] / b['disc_cycles_per_s']:.2f}x the 1-thread rate")
+rounds=${1:-3}
+exec python3 - "$rounds" "${BASELINE:-}" <<'PY'
+import json, os, statistics, subprocess, sys
+
+rounds, baseline = int(sys.argv[1]), sys.argv[2]
+new = "./target/release/disco"
+builds = [("new", new)] + ([("baseline", baseline)] if baseline else [])
+# (discs, threads, cycles): about 4e7 disc-cycles per run.
+rows = [(1000, 1, 40000), (10000, 1, 4000), (100000, 1, 400), (100000, 2, 400), (1000000, 1, 40), (1000000, 2, 40)]
+
+def bench(exe, n, t, c, *extra):
+    out = subprocess.run([exe, "bench", "--discs", str(n), "--cycles", str(c), "--threads", str(t), "--format", "json", *extra],
+                         check=True, capture_output=True, text=True).stdout
+    return json.loads(out)
+
+def load():
+    return open("/proc/loadavg").read().split()[0]
+
+print(f"load average before: {load()}  ({os.cpu_count()} cores)")
+rate = {}
+for r in range(rounds):
+    for n, t, c in rows:
+        for name, exe in builds:
+            j = bench(exe, n, t, c)
+            rate.setdefault((name, n, t), []).append(j["disc_cycles_per_s"])
+            if name == "new" and n == 1000000 and t == 1:
+                mem = (j.get("peak_rss_mib"), j.get("state_bytes_per_disc"))
+med = {k: statistics.median(v) for k, v in rate.items()}
+spread = {k: (min(v), max(v)) for k, v in rate.items()}
+base1 = med[("new", 1000, 1)]
+goal = {
+    (1000, 1): ("≥ 6.0e7", med[("new", 1000, 1)] >= 6e7),
+    (100000, 1): ("≥ 0.8 × 1e3 rate", med[("new", 100000, 1)] >= 0.8 * base1),
+    (1000000, 1): ("≥ 0.7 × 1e3 rate", med[("new", 1000000, 1)] >= 0.7 * base1),
+    (100000, 2): ("≥ 1.8 × 1 thread", med[("new", 100000, 2)] >= 1.8 * med[("new", 100000, 1)]),
+    (1000000, 2): ("≥ 1.8 × 1 thread", med[("new", 1000000, 2)] >= 1.8 * med[("new", 1000000, 1)]),
+}
+head = f"{'discs':>8} {'threads':>7} {'disc-cycles/s (median, min–max)':>34} {'vs 1e3':>7} {'vs 1 thr':>8}"
+if baseline:
+    head += f" {'baseline':>10} {'new/base':>8}"
+print(head + "   goal")
+for n, t, c in rows:
+    m = med[("new", n, t)]
+    lo, hi = spread[("new", n, t)]
+    line = f"{n:>8} {t:>7} {m:>12.3e} ({lo:.2e}–{hi:.2e}) {m / base1:>7.2f} {m / med[('new', n, 1)]:>8.2f}"
+    if baseline:
+        b = med[("baseline", n, t)]
+        line += f" {b:>10.3e} {m / b:>8.2f}"
+    g = goal.get((n, t))
+    if g:
+        line += f"   {g[0]}: {'met' if g[1] else 'NOT met'}"
+    print(line)
+print(f"1e6 discs: peak memory {mem[0]:.0f} MiB (the process, preparation included); scene state {mem[1]:.0f} bytes per disc")
+
+print("\nms per cycle by phase (one run each; with 2 threads 'forces' includes the blocks finished on the way):")
+for n, c in [(100000, 400), (1000000, 40)]:
+    for t in (1, 2):
+        p = bench(new, n, t, c, "--phases")["phases"]
+        print(f"{n:>8} discs {t} thread(s): forces {p['forces_ms']:.3f}  integrate {p['integrate_ms']:.3f}  "
+              f"checks {p['checks_ms']:.3f}  rebuild {p['rebuild_ms']:.3f}")
+
+digests = {t: bench(new, 100000, t, 300, "--shake", "100") for t in (1, 2, 3)}
+same = len({d["state_digest"] for d in digests.values()}) == 1
+rebuilds = digests[1]["neighbor_rebuilds"]
+print(f"\n1e5 discs shaken, 300 cycles ({rebuilds} neighbour rebuilds): state digests on 1, 2, 3 threads "
+      f"{' '.join(d['state_digest'] for d in digests.values())}: {'bit-identical' if same else 'DIFFERENT'}")
+print(f"load average after: {load()}")
+sys.exit(0 if same else 1)
 PY

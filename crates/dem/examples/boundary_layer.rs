@@ -33,7 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut own_ib, mut own_bb) = (0.0, 0.0);
         for c in w.contacts() {
             let (bi, bj) = (b.is_boundary[c.i], b.is_boundary[c.j]);
-            let fl = c.force.fx * c.n[0] + c.force.fy * c.n[1];
+            let fl = -c.force.fn_; // f·n of the force on i
             match (bi, bj) {
                 (true, true) => own_bb += 0.5 * fl * c.dist / v,
                 (true, false) => own_ib += 0.5 * fl * w.discs().kin[c.i].r / v,

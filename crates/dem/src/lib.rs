@@ -21,4 +21,5 @@ pub use engine::domain::Domain;
 pub use engine::health::{DemError, HealthLimits};
 pub use engine::material::{DiscType, Stiffness};
 pub use engine::contact::PairForce;
-pub use engine::world::{Contact, CycleStats, Parallel, Params, World};
+pub use engine::lanes;
+pub use engine::world::{Contact, CycleStats, Parallel, Params, PhaseTimes, World};

@@ -57,6 +57,27 @@ fn a_1000_disc_run_is_bit_identical_on_one_and_two_threads() {
     assert_eq!(bits(&one), bits(&three));
 }
 
+/// The kernel's wide lanes (AVX, when the processor has it) and its one-lane form give the
+/// same bits: a pair's result does not depend on its lane (see `lanes.rs`), so a run is the
+/// same on machines with and without AVX.
+#[test]
+fn wide_lanes_and_one_lane_give_the_same_bits() {
+    // The periodic packing, and the same discs in an open plane (the apparatus's domain).
+    let open = || {
+        let mut w = shaken();
+        w.set_domain(Domain::Open);
+        w.run(1000).expect("stable run");
+        w
+    };
+    let (wide, wide_open) = (run_on(1, Parallel::Never, 1500), open());
+    disco_dem::lanes::set_wide_lanes(false);
+    let (narrow, narrow_open) = (run_on(1, Parallel::Never, 1500), open());
+    disco_dem::lanes::set_wide_lanes(true);
+    assert!(narrow.pairs().fs.iter().any(|&f| f != 0.0), "shear springs are loaded");
+    assert_eq!(bits(&wide), bits(&narrow));
+    assert_eq!(bits(&wide_open), bits(&narrow_open));
+}
+
 #[test]
 fn a_run_restored_from_its_serialised_state_continues_bit_identically() {
     let mut a = shaken();
@@ -86,7 +107,7 @@ fn a_dense_polydisperse_packing_relaxes_to_static_equilibrium() {
 }
 
 #[test]
-fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads() {
+fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_two_and_three_threads() {
     let base = disco_dem::prep::bench::dense_sample(10_000, 3).expect("sample");
     let run = |threads: usize, parallel: Parallel| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -102,9 +123,10 @@ fn a_10000_disc_run_over_several_blocks_is_bit_identical_on_one_and_two_threads(
             w
         })
     };
-    let (one, two) = (run(1, Parallel::Never), run(2, Parallel::Always));
+    let (one, two, three) = (run(1, Parallel::Never), run(2, Parallel::Always), run(3, Parallel::Always));
     assert!(one.pairs().fs.iter().any(|&f| f != 0.0));
     assert_eq!(bits(&one), bits(&two));
+    assert_eq!(bits(&one), bits(&three));
 }
 
 /// Homothetic compaction (`World::deform_affine`) of an open lattice: the free discs scale

@@ -35,6 +35,24 @@ enum Cmd {
         seed: u64,
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_bench::Format,
+        /// Also time each phase of the cycle (forces, integration, checks, rebuilds).
+        #[arg(long)]
+        phases: bool,
+        /// Shake the packing: add a velocity field of this amplitude and contact damping, so
+        /// that contacts slide and the neighbour list rebuilds while timed.
+        #[arg(long, default_value_t = 0.0)]
+        shake: f64,
+        /// Write the prepared packing to FILE as a LAMMPS data file (atom_style sphere),
+        /// before timing it (scripts/lammps-compare.sh times LAMMPS on it).
+        #[arg(long, value_name = "FILE")]
+        write_lammps: Option<PathBuf>,
+        /// Instead, time each optional feature of a 1000-disc flexible-boundary scene against
+        /// the bare kernel (C cycles per scene and round; docs/performance.md).
+        #[arg(long)]
+        feature_costs: bool,
+        /// Rounds of --feature-costs (scenes interleaved in each round).
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
     },
     /// Validate a campaign file and list the jobs it expands to.
     Check {
@@ -288,8 +306,12 @@ fn main() -> std::process::ExitCode {
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
-        Cmd::Bench { discs, cycles, threads, seed, format } => {
-            cmd_bench::run(discs, cycles, threads, seed, format)
+        Cmd::Bench { discs, cycles, threads, seed, format, phases, shake, write_lammps, feature_costs, rounds } => {
+            if feature_costs {
+                cmd_bench::feature_costs(cycles, rounds, seed, format)
+            } else {
+                cmd_bench::run(discs, cycles, threads, seed, format, cmd_bench::Options { phases, shake, write_lammps: write_lammps.as_deref() })
+            }
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
         Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, retry_failed, slurm, fidelity, .. } => {

@@ -17,7 +17,8 @@ const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// 2: the contact stress (4.16) is averaged over V_in (a run checkpointed under 1 would
 /// resume under a different servo measure, so it restarts instead). 3: the test run holds the
 /// became-dynamic count and no steady-state window (the layout of the state changed).
-const VERSION: u32 = 3;
+/// 4: the engine's stored pair forces are (Fn, Fs) (the world's layout changed).
+const VERSION: u32 = 4;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 

@@ -30,7 +30,7 @@ use disco_fabric::ContactVector;
 use crate::executor::{Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
-use crate::spec::{Fidelity, JobSpec, StageSpec};
+use crate::spec::{Fidelity, JobSpec, SAMPLE_FORMAT, StageSpec};
 use crate::summary::summarise;
 
 /// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
@@ -119,13 +119,23 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 }
 
 /// Prepared sample of a job, shared through the store by jobs with the same
-/// [`JobSpec::sample_key`].
+/// [`JobSpec::sample_key`]. Its frictionless stages, which depend on neither μ nor K0 (most
+/// of a preparation's cycles), are stored on their own and shared more widely: by every job
+/// whose sample differs only in those.
 fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = job.sample_key();
+    let base_key = format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16));
+    let base = sink.sample(&base_key, &mut || {
+        let t = std::time::Instant::now();
+        let f = sample::compact_frictionless(&spec).map_err(fatal)?;
+        tracing::info!(stage_cycles = ?f.stage_cycles, wall_s = t.elapsed().as_secs_f64(), "frictionless stages of the sample");
+        postcard::to_stdvec(&f).map_err(fatal)
+    })?;
     let bytes = sink.sample(&key, &mut || {
         let t = std::time::Instant::now();
-        let s = sample::prepare(&spec).map_err(fatal)?;
+        let f = postcard::from_bytes(&base).map_err(|e| JobError::Retryable(format!("stored frictionless sample is unreadable: {e}")))?;
+        let s = sample::finish(&spec, f).map_err(fatal)?;
         tracing::info!(
             e0 = s.report.e0,
             gamma0 = s.report.gamma0,
@@ -263,7 +273,9 @@ fn opt(x: f64) -> Option<f64> {
 }
 
 /// One extract row and its histogram from a measurement and the contacts it was taken on.
-fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<Histogram>) {
+/// What the runner stores for one extract: the measurement's row with the fabric and
+/// force-anisotropy analysis of its contact vectors, and the histograms.
+pub fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<Histogram>) {
     let mut e = Extract {
         cycle: m.cycle,
         stage: m.stage as u32,

@@ -211,8 +211,10 @@ pub struct JobSpec {
 /// made by an older build never hands a sample of another layout (or prepared under other
 /// measures) to this one. 2: the servo measures (4.16) over V_in; frictionless compaction is
 /// homothetic; one sample serves every fidelity; `Packing` gained `volume_in`, the report
-/// `core_stress_ratio`.
-pub const SAMPLE_FORMAT: u32 = 2;
+/// `core_stress_ratio`. 3: the engine's stored pair forces are (Fn, Fs); the frictionless
+/// stages are stored on their own (`frictionless-<hash>-v3`) and shared by samples that
+/// differ only in μ or K0.
+pub const SAMPLE_FORMAT: u32 = 3;
 
 impl JobSpec {
     /// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation

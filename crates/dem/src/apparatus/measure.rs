@@ -110,7 +110,7 @@ pub fn contact_stress(w: &World, b: &Boundary) -> Tensor {
         if !bj {
             arm += kin[c.j].r;
         }
-        let f = [c.force.fx, c.force.fy];
+        let f = c.force_on_i();
         for (p, row) in s.iter_mut().enumerate() {
             for (q, x) in row.iter_mut().enumerate() {
                 *x += f[p] * arm * c.n[q];
@@ -147,7 +147,7 @@ pub fn boundary_force_stress(w: &World, b: &Boundary) -> Tensor {
 pub fn full_contact_stress(w: &World, b: &Boundary) -> Tensor {
     let mut s = [[0.0; 2]; 2];
     for c in w.contacts() {
-        let f = [c.force.fx, c.force.fy];
+        let f = c.force_on_i();
         for (p, row) in s.iter_mut().enumerate() {
             for (q, x) in row.iter_mut().enumerate() {
                 *x += f[p] * c.dist * c.n[q];
@@ -395,7 +395,7 @@ pub fn sub_assembly(w: &World, c: &Circle) -> SubMeasurement {
         if arm == 0.0 {
             continue;
         }
-        let f = [ct.force.fx, ct.force.fy];
+        let f = ct.force_on_i();
         for p in 0..2 {
             for q in 0..2 {
                 s[p][q] += f[p] * arm * ct.n[q] / volume;

@@ -1,9 +1,9 @@
-//! The contact law, whole: its per-pair constants and the mixing rules that make them from
-//! the two discs' types (`PairConst::mix`), its scene-wide constants (`LawParams`), the
-//! kernel (`pair_force`, one for every scene) and what it returns ([`PairForce`]). The law
-//! is Cundall and Strack's linear spring–slider with optional viscous dashpots, (4.4)–(4.7).
-//! A different law is a file with the same four items; the neighbour list and the world call
-//! only these.
+//! The contact law, whole: its per-pair-type constants and the mixing rules that make them
+//! from the two discs' types (`PairLaw::mix`), its scene-wide constants (`LawParams`), the
+//! kernel (`forces`, one for every scene, computing a group of pairs in lanes) and what a
+//! pair's last force pass left ([`PairForce`]). The law is Cundall and Strack's linear
+//! spring–slider with optional viscous dashpots, (4.4)–(4.7). A different law is a file with
+//! the same items; the neighbour list and the cycle call only these.
 //!
 //! For discs A = i and B = j: unit normal n from A to B, tangent t = (−n_y, n_x), overlap
 //! δ = r_A + r_B − |x_B − x_A|. Fn is positive in compression; Fs is the shear force on A along
@@ -15,50 +15,41 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::engine::discs::Kin;
+use crate::engine::lanes::{KinLanes, Lanes};
 use crate::engine::material::DiscType;
 
-/// Per-pair constants derived from the two discs' types by the mixing rules of
-/// [`PairConst::mix`], computed when the pair list is rebuilt, not per cycle.
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct PairConst {
-    pub i: u32,
-    pub j: u32,
+/// The constants of one pair of disc types, made by the mixing rules of [`PairLaw::mix`].
+/// Pairs index a small table of these (one entry per pair of types present) instead of
+/// carrying them, so a pair costs 12 bytes in the kernel's stream.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
+pub(crate) struct PairLaw {
     pub kn: f64,
     pub ks: f64,
     pub mu: f64,
     pub coh: f64,
-    /// Periodic image shift added to x_j − x_i.
-    pub sx: f64,
-    pub sy: f64,
 }
 
-/// What the last force pass computed for a pair (zero when the discs do not touch).
+/// What the last force pass computed for a pair (zero when the discs do not touch). The
+/// resultant on disc i along the current normal is [`crate::Contact::force_on_i`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PairForce {
     /// Normal force, positive in compression (includes the normal dashpot).
     pub fn_: f64,
     /// Shear force on disc i along +t, t = (−n_y, n_x) (includes the shear dashpot).
     pub ft: f64,
-    /// Resultant contact force on disc i (disc j gets the opposite).
-    pub fx: f64,
-    pub fy: f64,
 }
 
-impl PairConst {
+impl PairLaw {
     /// The mixing rules: normal and shear springs in series ([`series`]), the smaller
-    /// friction coefficient and the smaller cohesion of the two types. `shift` is the
-    /// periodic image shift added to x_j − x_i (zero in an open scene).
-    pub(crate) fn mix(i: u32, j: u32, a: &DiscType, b: &DiscType, shift: [f64; 2]) -> PairConst {
-        PairConst {
-            i,
-            j,
+    /// friction coefficient and the smaller cohesion of the two types (symmetric in a and b,
+    /// bit for bit).
+    pub(crate) fn mix(a: &DiscType, b: &DiscType) -> PairLaw {
+        PairLaw {
             kn: series(a.kn(), b.kn()),
             ks: series(a.ks(), b.ks()),
             mu: a.mu.min(b.mu),
             coh: a.cohesion.min(b.cohesion),
-            sx: shift[0],
-            sy: shift[1],
         }
     }
 
@@ -66,6 +57,17 @@ impl PairConst {
     /// needed.
     pub(crate) fn carries_shear(&self) -> bool {
         self.mu > 0.0 || self.coh > 0.0
+    }
+
+    /// The laws `idx[..V::N]` of the table at `laws`, one per lane.
+    ///
+    /// # Safety
+    /// Every `laws + idx[l]` is an entry of the table.
+    #[inline(always)]
+    pub(crate) unsafe fn lanes<V: Lanes>(laws: *const PairLaw, idx: &[usize]) -> LawLanes<V> {
+        // SAFETY: the caller's contract; `PairLaw` is repr(C) [kn, ks, mu, coh].
+        let [kn, ks, mu, coh] = unsafe { V::rows4(laws as *const [f64; 4], idx) };
+        LawLanes { kn, ks, mu, coh }
     }
 }
 
@@ -84,28 +86,50 @@ pub(crate) struct LawParams {
     pub beta: f64,
 }
 
-/// Forces of one pair. Updates the shear spring `fs` in place and returns what the pair applies.
+/// A pair law, one pair per lane.
+#[derive(Clone, Copy)]
+pub(crate) struct LawLanes<V> {
+    pub kn: V,
+    pub ks: V,
+    pub mu: V,
+    pub coh: V,
+}
+
+/// What the kernel gives for a group of pairs, one per lane: normal and shear force, their
+/// resultant on A (B gets the opposite), and the new shear spring. All +0.0 for a pair not
+/// in contact (its shear spring is reset).
+#[derive(Clone, Copy)]
+pub(crate) struct Forces<V> {
+    pub fn_: V,
+    pub ft: V,
+    pub fx: V,
+    pub fy: V,
+    pub fs: V,
+}
+
+/// The contact law for a group of pairs, one pair per lane (see [`crate::engine::lanes`] for why a
+/// pair's result does not depend on its lane or the group's width): discs `a` and `b`, the
+/// shift `s` added to x_B − x_A, the pair's law `c` and shear spring `fs`.
 ///
 /// DAMP: β > 0. FRIC: some pair may carry shear (μ > 0 or cohesion > 0).
 #[inline(always)]
-pub(crate) fn pair_force<const DAMP: bool, const FRIC: bool>(
-    c: &PairConst,
-    a: &Kin,
-    b: &Kin,
-    fs: &mut f64,
+pub(crate) fn forces<V: Lanes, const DAMP: bool, const FRIC: bool>(
+    a: &KinLanes<V>,
+    b: &KinLanes<V>,
+    s: [V; 2],
+    c: &LawLanes<V>,
+    fs: V,
     law: LawParams,
-) -> PairForce {
-    let dx = b.x - a.x + c.sx;
-    let dy = b.y - a.y + c.sy;
+) -> Forces<V> {
+    let zero = V::splat(0.0);
+    let dx = b.x - a.x + s[0];
+    let dy = b.y - a.y + s[1];
     let d2 = dx * dx + dy * dy;
     let rs = a.r + b.r;
-    if d2 >= rs * rs {
-        // Not touching (or lost): the shear spring is reset.
-        *fs = 0.0;
-        return PairForce::default();
-    }
+    // Not touching (or lost): no force, and the shear spring is reset (`keep` below).
+    let touching = V::lt(d2, rs * rs);
     let d = d2.sqrt();
-    let inv = 1.0 / d;
+    let inv = V::splat(1.0) / d;
     let (nx, ny) = (dx * inv, dy * inv);
     let delta = rs - d;
     let fn_el = c.kn * delta;
@@ -114,46 +138,32 @@ pub(crate) fn pair_force<const DAMP: bool, const FRIC: bool>(
     if DAMP {
         // Normal velocity vn = (vB − vA)·n (4.5); approach (vn < 0) adds compression.
         let vn = dvx * nx + dvy * ny;
-        fnorm -= law.beta * c.kn * vn;
+        fnorm = fnorm - V::splat(law.beta) * c.kn * vn;
         // No tension: a dashpot may not pull the discs together.
-        fnorm = fnorm.max(0.0);
+        fnorm = V::max_select(fnorm, zero);
     }
-    let mut ft = 0.0;
+    let (mut ft, mut spring) = (zero, zero);
     if FRIC {
         // Shear velocity vs = (vB − vA)·t − (ωA rA + ωB rB) (4.5); increment (4.4).
         let vs = -dvx * ny + dvy * nx - (a.w * a.r + b.w * b.r);
-        let mut spring = *fs + c.ks * vs * law.dt;
+        let trial = fs + c.ks * vs * V::splat(law.dt);
         let limit = c.mu * fn_el + c.coh;
-        if spring.abs() > limit {
-            // Coulomb slip: the spring sits at the limit, keeping its sign; dashpot off.
-            spring = limit.copysign(spring);
-            ft = spring;
-        } else {
-            ft = spring;
-            if DAMP {
-                ft += law.beta * c.ks * vs;
-            }
+        // Coulomb slip: the spring sits at the limit, keeping its sign (limit ≥ 0 while
+        // touching).
+        spring = V::min_select(limit, V::max_select(-limit, trial));
+        ft = spring;
+        if DAMP {
+            // The shear dashpot acts only while the contact sticks.
+            ft = ft + V::keep(V::splat(law.beta) * c.ks * vs, V::eq(spring, trial));
         }
-        *fs = spring;
     }
     // Force on A: −Fn n + Fs t.
-    PairForce { fn_: fnorm, ft, fx: -fnorm * nx - ft * ny, fy: -fnorm * ny + ft * nx }
-}
-
-/// Run the kernel over `range` of pairs, handing each result to `sink(pair, i, j, force)`.
-#[inline(always)]
-pub(crate) fn force_range<const DAMP: bool, const FRIC: bool>(
-    consts: &[PairConst],
-    fs: &mut [f64],
-    out: &mut [PairForce],
-    kin: &[Kin],
-    law: LawParams,
-    mut sink: impl FnMut(usize, usize, usize, &PairForce),
-) {
-    for (p, ((c, s), o)) in consts.iter().zip(fs.iter_mut()).zip(out.iter_mut()).enumerate() {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let f = pair_force::<DAMP, FRIC>(c, &kin[i], &kin[j], s, law);
-        *o = f;
-        sink(p, i, j, &f);
+    let (fx, fy) = (-fnorm * nx - ft * ny, -fnorm * ny + ft * nx);
+    Forces {
+        fn_: V::keep(fnorm, touching),
+        ft: V::keep(ft, touching),
+        fx: V::keep(fx, touching),
+        fy: V::keep(fy, touching),
+        fs: V::keep(spring, touching),
     }
 }

@@ -40,11 +40,15 @@ pub struct Discs {
     pub motion: Vec<Motion>,
     /// Last cycle's resultant force and moment on each disc (4.6): [Fx, Fy, M].
     pub force: Vec<[f64; 3]>,
-    /// Per-disc integration factors [c1, Δt/(m(1+αΔt/2)), Δt/(I(1+αΔt/2)), Δt/(1+αΔt/2)]
-    /// of (4.14) (the last multiplies gravity);
-    /// derived from type, motion, Δt and α by `World::refresh`.
+    /// Integration factors [c1, Δt/(m(1+αΔt/2)), Δt/(I(1+αΔt/2)), Δt/(1+αΔt/2)] of (4.14)
+    /// (the last multiplies gravity), one row per (type, motion): row 2·type for a free
+    /// disc, 2·type + 1 (all zero but c1 = 1) for a prescribed one; derived from types, Δt
+    /// and α by `World::refresh`.
     #[serde(skip)]
     pub(crate) integ: Vec<[f64; 4]>,
+    /// Each disc's row of `integ` (a table, so that a cycle streams 4 bytes per disc, not 32).
+    #[serde(skip)]
+    pub(crate) integ_row: Vec<u32>,
 }
 
 impl Discs {
@@ -65,6 +69,18 @@ impl Discs {
         self.motion.push(Motion::Free);
         self.force.push([0.0; 3]);
         self.len() - 1
+    }
+
+    /// Bytes held by the per-disc arrays.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(&self.kin[..])
+            + size_of_val(&self.rot[..])
+            + size_of_val(&self.ty[..])
+            + size_of_val(&self.motion[..])
+            + size_of_val(&self.force[..])
+            + size_of_val(&self.integ[..])
+            + size_of_val(&self.integ_row[..])
     }
 
     /// Total solid area Σ πr².

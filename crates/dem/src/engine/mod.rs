@@ -1,12 +1,16 @@
 //! The engine: discs, their contact law and the calculation cycle. Knows nothing of samples,
 //! boundaries or tests. Lower files do not import higher ones: material, discs and domain
-//! are plain data; contact (the law, its mixing rules) reads them; neighbor (the pair list)
-//! reads contact; world (a scene and its cycle) and health (its checks) sit on top.
+//! are plain data; lanes (the numbers the kernel computes with) reads them; contact (the law,
+//! its mixing rules, the kernel) reads lanes; neighbor (the pair list) reads contact; cycle
+//! (the numeric core of a cycle over blocks) reads neighbor and discs; world (a scene, its
+//! cycle's policy, rebuilds) and health (its checks) sit on top.
 
 pub mod contact;
+pub(crate) mod cycle;
 pub mod discs;
 pub mod domain;
 pub mod health;
+pub mod lanes;
 pub mod material;
 pub mod neighbor;
 pub mod world;

@@ -9,14 +9,40 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::engine::contact::{PairConst, PairForce};
+use crate::engine::contact::{PairForce, PairLaw};
 use crate::engine::discs::Kin;
 use crate::engine::domain::Domain;
 use crate::engine::material::DiscType;
 
 /// Discs per block: the unit of work of a cycle and of its reductions (see
-/// [`crate::engine::world`]). The pair list is cut at block boundaries ([`Pairs::refresh`]).
+/// [`crate::engine::cycle`]). The pair list is cut at block boundaries ([`Pairs::refresh`]).
 pub(crate) const BLOCK: usize = 4096;
+
+/// A pair as the force pass reads it: its discs i < j and a code naming its [`PairLaw`]
+/// (`code >> 4`) and its periodic image (`code & 15`, an index into [`Pairs::shifts`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Slot {
+    pub i: u32,
+    pub j: u32,
+    pub code: u32,
+}
+
+impl Slot {
+    #[inline(always)]
+    pub fn law(self) -> usize {
+        (self.code >> 4) as usize
+    }
+    #[inline(always)]
+    pub fn image(self) -> usize {
+        (self.code & 15) as usize
+    }
+}
+
+/// Index of the periodic image (ix, iy) ∈ {−1, 0, 1}² in [`Pairs::shifts`].
+fn image_code(img: [i8; 2]) -> u32 {
+    debug_assert!(img.iter().all(|c| (-1..=1).contains(c)), "image {img:?} beyond the next cell");
+    ((img[0] + 1) as u32) + 3 * ((img[1] + 1) as u32)
+}
 
 /// The neighbour list with the persistent contact state.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -29,21 +55,43 @@ pub struct Pairs {
     pub fs: Vec<f64>,
     /// Last force pass, for measurement.
     pub out: Vec<PairForce>,
+    /// For each disc i, its pairs (i, j > i) are `start[i]..start[i + 1]` (pairs are sorted).
     #[serde(skip)]
-    pub(crate) consts: Vec<PairConst>,
-    /// Pair offsets of the disc blocks: the pairs whose i lies in block b are
-    /// `block_pairs[b]..block_pairs[b+1]` (pairs are sorted by i).
+    pub(crate) start: Vec<u32>,
+    /// The force pass's view of each pair.
     #[serde(skip)]
-    pub(crate) block_pairs: Vec<u32>,
+    pub(crate) slots: Vec<Slot>,
+    /// The mixing rules' result for each pair of disc types present.
+    #[serde(skip)]
+    pub(crate) laws: Vec<PairLaw>,
+    /// Periodic shift added to x_j − x_i for each image code (all zero in an open domain; 16
+    /// entries so that any 4-bit code indexes it without a bounds check).
+    #[serde(skip)]
+    pub(crate) shifts: [[f64; 2]; 16],
+    /// For each block, the earliest block holding the i of a pair whose j is in it (the block
+    /// itself if none): the blocks its cycle must wait for (see [`crate::engine::cycle`]).
+    #[serde(skip)]
+    pub(crate) block_src: Vec<u32>,
+    /// Cross-block pairs (i and j in different blocks of [`BLOCK`] discs), in
+    /// pair order: the force pass leaves their force on j here, and block b's are
+    /// `cross_base[b]..cross_base[b + 1]`.
+    #[serde(skip)]
+    pub(crate) cross_base: Vec<u32>,
     /// For each disc k, `cross[cross_start[k]..cross_start[k+1]]` lists, in increasing order,
-    /// the pairs whose j is k and whose i lies in an earlier block.
+    /// the cross-block pairs whose j is k, as indices into the cross-pair order.
     #[serde(skip)]
     pub(crate) cross_start: Vec<u32>,
     #[serde(skip)]
     pub(crate) cross: Vec<u32>,
+    /// Force of each cross-block pair on its disc i, [Fx, Fy, Fs] (j gets −Fx, −Fy and r_j Fs).
+    #[serde(skip)]
+    pub(crate) cross_force: Vec<[f64; 3]>,
     /// Some pair can carry shear (μ > 0 or cohesion > 0): decided at refresh, not per cycle.
     #[serde(skip)]
     pub(crate) any_friction: bool,
+    /// The number of discs the derived data was built for.
+    #[serde(skip)]
+    pub(crate) refreshed_for: usize,
 }
 
 impl Pairs {
@@ -55,49 +103,104 @@ impl Pairs {
         self.keys.is_empty()
     }
 
-    /// Rebuild the derived per-pair constants and the adjacency (after a rebuild, a change of
-    /// types, or loading a checkpoint).
-    pub(crate) fn refresh(&mut self, kin: &[Kin], ty: &[u32], types: &[DiscType], domain: &Domain) {
+    /// Bytes held by the pair list and its derived data.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of_val;
+        size_of_val(&self.keys[..])
+            + size_of_val(&self.img[..])
+            + size_of_val(&self.fs[..])
+            + size_of_val(&self.out[..])
+            + size_of_val(&self.start[..])
+            + size_of_val(&self.slots[..])
+            + size_of_val(&self.laws[..])
+            + size_of_val(&self.block_src[..])
+            + size_of_val(&self.cross_base[..])
+            + size_of_val(&self.cross_start[..])
+            + size_of_val(&self.cross[..])
+            + size_of_val(&self.cross_force[..])
+    }
+
+    /// The periodic shift of each image code for a cell lx × ly (zero for an open domain).
+    pub(crate) fn set_cell(&mut self, domain: &Domain) {
         let (lx, ly) = match *domain {
             Domain::Periodic { lx, ly } => (lx, ly),
             Domain::Open => (0.0, 0.0),
         };
-        self.consts.clear();
-        self.consts.reserve(self.keys.len());
-        for (p, &(i, j)) in self.keys.iter().enumerate() {
-            let (ta, tb) = (&types[ty[i as usize] as usize], &types[ty[j as usize] as usize]);
-            let img = self.img[p];
-            self.consts.push(PairConst::mix(i, j, ta, tb, [img[0] as f64 * lx, img[1] as f64 * ly]));
+        for iy in -1i8..=1 {
+            for ix in -1i8..=1 {
+                self.shifts[image_code([ix, iy]) as usize] = [ix as f64 * lx, iy as f64 * ly];
+            }
         }
-        self.any_friction = self.consts.iter().any(PairConst::carries_shear);
+    }
+
+    /// The periodic shift of pair p.
+    pub(crate) fn shift(&self, p: usize) -> [f64; 2] {
+        self.shifts[image_code(self.img[p]) as usize]
+    }
+
+    /// Rebuild the derived per-pair data and the adjacency (after a rebuild, a change of
+    /// types, or loading a checkpoint).
+    pub(crate) fn refresh(&mut self, kin: &[Kin], ty: &[u32], types: &[DiscType], domain: &Domain) {
         let n = kin.len();
+        self.set_cell(domain);
+        // One law per pair of types present, numbered in order of first appearance.
+        let nt = types.len();
+        let dense = nt <= 512;
+        let mut index_dense = if dense { vec![u32::MAX; nt * nt] } else { Vec::new() };
+        let mut index_map = std::collections::HashMap::new();
+        self.laws.clear();
+        self.slots.clear();
+        self.slots.reserve(self.keys.len());
+        self.start.clear();
+        self.start.resize(n + 1, 0);
+        let mut prev = None;
+        for (p, &(i, j)) in self.keys.iter().enumerate() {
+            // The force pass relies on this (it reads discs unchecked): i < j < N, sorted.
+            assert!(i < j && (j as usize) < n && prev < Some((i, j)), "neighbour pair {p} ({i}, {j}) is out of order or range");
+            prev = Some((i, j));
+            let (ta, tb) = (ty[i as usize], ty[j as usize]);
+            let (lo, hi) = (ta.min(tb), ta.max(tb));
+            let slot = if dense { &mut index_dense[lo as usize * nt + hi as usize] } else { index_map.entry((lo, hi)).or_insert(u32::MAX) };
+            if *slot == u32::MAX {
+                *slot = self.laws.len() as u32;
+                self.laws.push(PairLaw::mix(&types[lo as usize], &types[hi as usize]));
+            }
+            assert!(*slot < (1 << 28), "more than 2^28 distinct pairs of disc types");
+            self.slots.push(Slot { i, j, code: (*slot << 4) | image_code(self.img[p]) });
+            self.start[i as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.start[k + 1] += self.start[k];
+        }
+        self.any_friction = self.laws.iter().any(PairLaw::carries_shear);
         let block = BLOCK;
         let blocks = n.div_ceil(block).max(1);
-        self.block_pairs = vec![0; blocks + 1];
-        for &(i, _) in &self.keys {
-            self.block_pairs[i as usize / block + 1] += 1;
+        let is_cross = |&(i, j): &(u32, u32)| i as usize / block != j as usize / block;
+        self.cross_base = vec![0; blocks + 1];
+        let mut deg = vec![0u32; n + 1];
+        self.block_src = (0..blocks as u32).collect();
+        for key in self.keys.iter().filter(|k| is_cross(k)) {
+            let (bi, bj) = (key.0 as usize / block, key.1 as usize / block);
+            self.cross_base[bi + 1] += 1;
+            deg[key.1 as usize + 1] += 1;
+            self.block_src[bj] = self.block_src[bj].min(bi as u32);
         }
         for b in 0..blocks {
-            self.block_pairs[b + 1] += self.block_pairs[b];
-        }
-        let is_cross = |&(i, j): &(u32, u32)| i as usize / block != j as usize / block;
-        let mut deg = vec![0u32; n + 1];
-        for key in self.keys.iter().filter(|k| is_cross(k)) {
-            deg[key.1 as usize + 1] += 1;
+            self.cross_base[b + 1] += self.cross_base[b];
         }
         for k in 0..n {
             deg[k + 1] += deg[k];
         }
         let mut fill = deg.clone();
         self.cross = vec![0; deg[n] as usize];
-        for (p, key) in self.keys.iter().enumerate() {
-            if is_cross(key) {
-                let j = key.1 as usize;
-                self.cross[fill[j] as usize] = p as u32;
-                fill[j] += 1;
-            }
+        for (c, key) in self.keys.iter().filter(|k| is_cross(k)).enumerate() {
+            let j = key.1 as usize;
+            self.cross[fill[j] as usize] = c as u32;
+            fill[j] += 1;
         }
         self.cross_start = deg;
+        self.cross_force = vec![[0.0; 3]; self.cross.len()];
+        self.refreshed_for = n;
     }
 
     /// Find all pairs closer than `skin` (gap), keeping shear springs of surviving pairs.

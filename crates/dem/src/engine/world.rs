@@ -1,21 +1,20 @@
 //! A scene and its calculation cycle: contact forces at x(N) from v(N−½), then (4.14) and
-//! (4.3) for every disc.
+//! (4.3) for every disc ([`crate::engine::cycle`]), neighbour rebuilds and health checks.
 //!
-//! Determinism: discs are cut into fixed blocks (a constant, not the thread count); every disc
-//! sums its in-block contact forces in pair order, then its cross-block ones in pair order, and
-//! every reduction runs over the blocks combined in order. A run is therefore bit-identical for
-//! any number of rayon threads, and a scene restored from its serialised state continues
+//! Determinism: the cycle sums every disc's forces in a fixed order over fixed blocks of
+//! discs and folds every reduction over the blocks in order, so a run is bit-identical for
+//! any number of rayon threads; a scene restored from its serialised state continues
 //! bit-identically.
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::engine::contact::{LawParams, PairConst, PairForce, force_range};
-use crate::engine::discs::{Discs, Kin, Motion};
+use crate::engine::contact::{LawParams, PairForce};
+use crate::engine::discs::{Discs, Motion};
 use crate::engine::domain::Domain;
 use crate::engine::health::{DemError, HealthLimits};
 use crate::engine::material::DiscType;
-use crate::engine::neighbor::{BLOCK, Pairs};
+use crate::engine::neighbor::Pairs;
 /// Below this many discs the parallel path costs more than it saves.
 const PAR_MIN_DISCS: usize = 8192;
 
@@ -53,6 +52,22 @@ pub struct CycleStats {
     pub rebuilds: u64,
 }
 
+/// Wall time spent in each phase of the cycle, accumulated while
+/// [`World::set_phase_timing`] is on (for benchmarks; it changes no result).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct PhaseTimes {
+    /// Contact forces of every block's pairs (phase 1).
+    pub forces_s: f64,
+    /// Cross-block terms and the integration (phase 2).
+    pub integrate_s: f64,
+    /// Health checks (every cycle, and the overlap scan every `check_every` cycles).
+    pub checks_s: f64,
+    /// Neighbour-list rebuilds and the derived pair data.
+    pub rebuild_s: f64,
+    /// Cycles timed.
+    pub cycles: u64,
+}
+
 /// A scene: disc types, discs, their pair list, the domain and the numerical settings.
 ///
 /// The world keeps its own invariants: its fields are private to the crate, and every setter
@@ -76,6 +91,9 @@ pub struct World {
     /// Derived data must be recomputed before the next force pass (always after loading).
     #[serde(skip, default = "stale_after_load")]
     stale: bool,
+    /// Phase timing, when on.
+    #[serde(skip)]
+    timing: Option<PhaseTimes>,
 }
 
 impl World {
@@ -97,6 +115,7 @@ impl World {
             stats: CycleStats::default(),
             disp_bound: f64::INFINITY,
             stale: true,
+            timing: None,
         };
         w.set_time_step_fraction(0.2)?;
         Ok(w)
@@ -218,6 +237,13 @@ impl World {
         self.discs.kin[k].w = w;
     }
 
+    /// Put the scene in another domain (positions unchanged); the pair list is rebuilt.
+    pub fn set_domain(&mut self, domain: Domain) {
+        self.domain = domain;
+        self.stale = true;
+        self.invalidate_neighbors();
+    }
+
     /// Replace the discs (renumbered, tiled…); the pair list starts afresh.
     pub(crate) fn set_discs(&mut self, discs: Discs) {
         self.discs = discs;
@@ -271,13 +297,15 @@ impl World {
         let c2 = p.dt / den;
         let d = &mut self.discs;
         d.integ.clear();
+        for t in &self.types {
+            d.integ.push([c1, c2 / t.mass(), c2 / t.inertia(), c2]);
+            d.integ.push([1.0, 0.0, 0.0, 0.0]);
+        }
+        d.integ_row.clear();
         for k in 0..d.kin.len() {
-            let t = &self.types[d.ty[k] as usize];
-            d.kin[k].r = t.radius;
-            d.integ.push(match d.motion[k] {
-                Motion::Free => [c1, c2 / t.mass(), c2 / t.inertia(), c2],
-                Motion::Prescribed => [1.0, 0.0, 0.0, 0.0],
-            });
+            let ty = d.ty[k];
+            d.kin[k].r = self.types[ty as usize].radius;
+            d.integ_row.push(2 * ty + (d.motion[k] == Motion::Prescribed) as u32);
         }
         self.pairs.refresh(&self.discs.kin, &self.discs.ty, &self.types, &self.domain);
         self.stale = false;
@@ -318,27 +346,61 @@ impl World {
         }
     }
 
+    /// Bytes held by the scene's discs and pairs (what a cycle works on).
+    pub fn memory_bytes(&self) -> usize {
+        self.discs.memory_bytes() + self.pairs.memory_bytes()
+    }
+
+    /// Time the phases of every cycle from now on (or stop, and forget the times).
+    pub fn set_phase_timing(&mut self, on: bool) {
+        self.timing = on.then(PhaseTimes::default);
+    }
+
+    /// The phase times accumulated since [`World::set_phase_timing`] was switched on.
+    pub fn phase_times(&self) -> Option<PhaseTimes> {
+        self.timing
+    }
+
     /// One calculation cycle.
     pub fn step(&mut self) -> Result<(), DemError> {
+        let t0 = self.timing.map(|_| std::time::Instant::now());
         self.prepare();
+        if let (Some(t), Some(t0)) = (&mut self.timing, t0) {
+            t.rebuild_s += t0.elapsed().as_secs_f64();
+            t.cycles += 1;
+        }
         let law = LawParams { dt: self.params.dt, beta: self.params.beta };
         let (damp, fric) = (law.beta > 0.0, self.pairs.any_friction);
+        let periodic = self.domain.is_periodic();
         let grav = self.params.gravity != [0.0, 0.0];
-        let (sum_v2, max_v2) = match (damp, fric, grav) {
-            (false, false, false) => self.cycle_with::<false, false, false>(law),
-            (false, true, false) => self.cycle_with::<false, true, false>(law),
-            (true, false, false) => self.cycle_with::<true, false, false>(law),
-            (true, true, false) => self.cycle_with::<true, true, false>(law),
-            (false, false, true) => self.cycle_with::<false, false, true>(law),
-            (false, true, true) => self.cycle_with::<false, true, true>(law),
-            (true, false, true) => self.cycle_with::<true, false, true>(law),
-            (true, true, true) => self.cycle_with::<true, true, true>(law),
+        let (sum_v2, max_v2) = match (damp, fric, periodic, grav) {
+            (false, false, false, false) => self.cycle_with::<false, false, false, false>(law),
+            (false, true, false, false) => self.cycle_with::<false, true, false, false>(law),
+            (true, false, false, false) => self.cycle_with::<true, false, false, false>(law),
+            (true, true, false, false) => self.cycle_with::<true, true, false, false>(law),
+            (false, false, true, false) => self.cycle_with::<false, false, true, false>(law),
+            (false, true, true, false) => self.cycle_with::<false, true, true, false>(law),
+            (true, false, true, false) => self.cycle_with::<true, false, true, false>(law),
+            (true, true, true, false) => self.cycle_with::<true, true, true, false>(law),
+            (false, false, false, true) => self.cycle_with::<false, false, false, true>(law),
+            (false, true, false, true) => self.cycle_with::<false, true, false, true>(law),
+            (true, false, false, true) => self.cycle_with::<true, false, false, true>(law),
+            (true, true, false, true) => self.cycle_with::<true, true, false, true>(law),
+            (false, false, true, true) => self.cycle_with::<false, false, true, true>(law),
+            (false, true, true, true) => self.cycle_with::<false, true, true, true>(law),
+            (true, false, true, true) => self.cycle_with::<true, false, true, true>(law),
+            (true, true, true, true) => self.cycle_with::<true, true, true, true>(law),
         };
         self.cycle += 1;
         let max_speed = max_v2.sqrt();
         self.stats.max_speed = max_speed;
         self.disp_bound += max_speed * self.params.dt;
-        self.check(sum_v2)
+        let t0 = self.timing.map(|_| std::time::Instant::now());
+        let r = self.check(sum_v2);
+        if let (Some(t), Some(t0)) = (&mut self.timing, t0) {
+            t.checks_s += t0.elapsed().as_secs_f64();
+        }
+        r
     }
 
     /// Run `n` cycles, stopping at the first numerical failure.
@@ -349,107 +411,16 @@ impl World {
         Ok(())
     }
 
-    /// Contact forces (moment = r Σ Fs, (4.6)) then (4.14)/(4.3); returns (Σ|v|², max |v|²)
-    /// reduced over fixed disc blocks.
-    ///
-    /// Discs are cut into fixed blocks of [`BLOCK`] discs (independent of the thread count).
-    /// Phase 1, per block: the block's pairs (those whose i is in it; pairs are sorted by i)
-    /// are computed and scattered into i, and into j when j is in the same block. Phase 2, per
-    /// block: each disc adds its cross-block pairs (it is their j) in pair order, then the block
-    /// is integrated. Each disc's force is thus a fixed sum — in-block terms in pair order, then
-    /// cross-block terms in pair order — whether the blocks run on one thread or many.
-    fn cycle_with<const DAMP: bool, const FRIC: bool, const GRAV: bool>(
+    /// Contact forces then (4.14)/(4.3) over fixed disc blocks (see [`crate::engine::cycle`]);
+    /// returns (Σ|v|² + (ωr)², max |v|²).
+    fn cycle_with<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, const GRAV: bool>(
         &mut self,
         law: LawParams,
     ) -> (f64, f64) {
-        let parallel = self.use_parallel();
+        let tasks = if self.use_parallel() { rayon::current_num_threads() } else { 1 };
         let (dt, g) = (self.params.dt, self.params.gravity);
-        let d = &mut self.discs;
-        let pairs = &mut self.pairs;
-        let kin = &d.kin;
-        let n = kin.len();
-        let bounds = &pairs.block_pairs;
-        if n <= BLOCK {
-            // One block: phase 1 alone, without the block bookkeeping (same sums).
-            let force = &mut d.force;
-            force.iter_mut().for_each(|f| *f = [0.0; 3]);
-            force_range::<DAMP, FRIC>(&pairs.consts, &mut pairs.fs, &mut pairs.out, kin, law, |_, i, j, f| {
-                let a = &mut force[i];
-                a[0] += f.fx;
-                a[1] += f.fy;
-                a[2] += f.ft * kin[i].r;
-                let b = &mut force[j];
-                b[0] -= f.fx;
-                b[1] -= f.fy;
-                b[2] += f.ft * kin[j].r;
-            });
-            return integrate_chunk::<GRAV>(&mut d.kin, &mut d.rot, &d.force, &d.integ, dt, g);
-        }
-        // Phase 1.
-        {
-            let consts = split_by(&pairs.consts, bounds);
-            let fs = split_by_mut(&mut pairs.fs, bounds);
-            let out = split_by_mut(&mut pairs.out, bounds);
-            let forces: Vec<&mut [[f64; 3]]> = d.force.chunks_mut(BLOCK).collect();
-            let work = |(b, (((c, fs), out), force)): (usize, (((&[PairConst], &mut [f64]), &mut [PairForce]), &mut [[f64; 3]]))| {
-                let lo = b * BLOCK;
-                let hi = (lo + BLOCK).min(n);
-                force.iter_mut().for_each(|f| *f = [0.0; 3]);
-                force_range::<DAMP, FRIC>(c, fs, out, kin, law, |_, i, j, f| {
-                    let a = &mut force[i - lo];
-                    a[0] += f.fx;
-                    a[1] += f.fy;
-                    a[2] += f.ft * kin[i].r;
-                    if j < hi {
-                        let bj = &mut force[j - lo];
-                        bj[0] -= f.fx;
-                        bj[1] -= f.fy;
-                        bj[2] += f.ft * kin[j].r;
-                    }
-                });
-            };
-            let it = consts.into_iter().zip(fs).zip(out).zip(forces).enumerate();
-            if parallel {
-                it.collect::<Vec<_>>().into_par_iter().for_each(work);
-            } else {
-                it.for_each(work);
-            }
-        }
-        // Phase 2 and integration.
-        let (out, cross, start) = (&pairs.out, &pairs.cross, &pairs.cross_start);
-        let block = |(b, (((k, r), f), c)): (usize, (((&mut [Kin], &mut [f64]), &mut [[f64; 3]]), &[[f64; 4]]))| {
-            for (o, fk) in f.iter_mut().enumerate() {
-                let disc = b * BLOCK + o;
-                let rk = k[o].r;
-                for &p in &cross[start[disc] as usize..start[disc + 1] as usize] {
-                    let pf: &PairForce = &out[p as usize];
-                    fk[0] -= pf.fx;
-                    fk[1] -= pf.fy;
-                    fk[2] += pf.ft * rk;
-                }
-            }
-            integrate_chunk::<GRAV>(k, r, f, c, dt, g)
-        };
-        let parts: Vec<(f64, f64)> = if parallel {
-            d.kin
-                .par_chunks_mut(BLOCK)
-                .zip(d.rot.par_chunks_mut(BLOCK))
-                .zip(d.force.par_chunks_mut(BLOCK))
-                .zip(d.integ.par_chunks(BLOCK))
-                .enumerate()
-                .map(block)
-                .collect()
-        } else {
-            d.kin
-                .chunks_mut(BLOCK)
-                .zip(d.rot.chunks_mut(BLOCK))
-                .zip(d.force.chunks_mut(BLOCK))
-                .zip(d.integ.chunks(BLOCK))
-                .enumerate()
-                .map(block)
-                .collect()
-        };
-        parts.iter().fold((0.0, 0.0), |(s, m), &(ps, pm)| (s + ps, m.max(pm)))
+        let mut clock = Clock::new(&mut self.timing);
+        crate::engine::cycle::run::<DAMP, FRIC, PERIODIC, GRAV>(&mut self.discs, &mut self.pairs, law, dt, g, tasks, &mut clock)
     }
 
     /// Per-cycle and periodic health checks.
@@ -502,38 +473,42 @@ impl World {
     pub fn check_overlaps(&self) -> Result<(), DemError> {
         let limit = self.health.max_overlap;
         let kin = &self.discs.kin;
-        let ratio = |c: &PairConst| {
-            let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
-            let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+        let pairs = &self.pairs;
+        let ratio = |p: usize| {
+            let (i, j) = pairs.keys[p];
+            let (a, b) = (&kin[i as usize], &kin[j as usize]);
+            let s = pairs.shift(p);
+            let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
             (a.r + b.r - (dx * dx + dy * dy).sqrt()) / a.r.min(b.r)
         };
-        let consts = &self.pairs.consts;
         let first = if self.use_parallel() {
-            consts.par_iter().position_first(|c| ratio(c) > limit)
+            (0..pairs.len()).into_par_iter().position_first(|p| ratio(p) > limit)
         } else {
-            consts.iter().position(|c| ratio(c) > limit)
+            (0..pairs.len()).position(|p| ratio(p) > limit)
         };
         match first {
             None => Ok(()),
             Some(p) => {
-                let c = &consts[p];
-                Err(DemError::Overlap { cycle: self.cycle, i: c.i as usize, j: c.j as usize, ratio: ratio(c), limit })
+                let (i, j) = pairs.keys[p];
+                Err(DemError::Overlap { cycle: self.cycle, i: i as usize, j: j as usize, ratio: ratio(p), limit })
             }
         }
     }
 
     /// Pairs currently touching, with their geometry: (i, j, unit normal i→j, distance, force).
     pub fn contacts(&self) -> impl Iterator<Item = Contact> + '_ {
-        self.pairs.consts.iter().zip(&self.pairs.out).filter_map(move |(c, o)| {
-            let (a, b) = (&self.discs.kin[c.i as usize], &self.discs.kin[c.j as usize]);
-            let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+        let pairs = &self.pairs;
+        pairs.keys.iter().zip(&pairs.out).enumerate().filter_map(move |(p, (&(i, j), o))| {
+            let (a, b) = (&self.discs.kin[i as usize], &self.discs.kin[j as usize]);
+            let s = pairs.shift(p);
+            let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
             let d = (dx * dx + dy * dy).sqrt();
             if d >= a.r + b.r || d == 0.0 {
                 return None;
             }
             Some(Contact {
-                i: c.i as usize,
-                j: c.j as usize,
+                i: i as usize,
+                j: j as usize,
                 n: [dx / d, dy / d],
                 dist: d,
                 overlap: a.r + b.r - d,
@@ -555,7 +530,7 @@ impl World {
     }
 
     /// Change the periodic cell affinely by strains (exx, eyy): positions and cell scale by
-    /// (1 + e). Used to compact periodic packings. O(N + pairs), no full refresh.
+    /// (1 + e). Used to compact periodic packings. O(N), no full refresh.
     pub fn deform_periodic(&mut self, exx: f64, eyy: f64) {
         if let Domain::Periodic { lx, ly } = self.domain {
             let (fx, fy) = (1.0 + exx, 1.0 + eyy);
@@ -565,10 +540,7 @@ impl World {
             }
             let (lx, ly) = (lx * fx, ly * fy);
             self.domain = Domain::Periodic { lx, ly };
-            for (c, img) in self.pairs.consts.iter_mut().zip(&self.pairs.img) {
-                c.sx = img[0] as f64 * lx;
-                c.sy = img[1] as f64 * ly;
-            }
+            self.pairs.set_cell(&self.domain);
             // Gaps between listed neighbours change by at most strain × cutoff.
             self.disp_bound += (exx.abs() + eyy.abs()) * (2.0 * self.max_radius() + self.params.skin);
         }
@@ -581,7 +553,7 @@ impl World {
     /// their own motion. O(N), no neighbour refresh: the largest displacement joins the skin
     /// bound.
     pub fn deform_affine(&mut self, e: [[f64; 2]; 2], centre: [f64; 2]) {
-        let mut moved = 0.0f64;
+        let mut moved2 = 0.0f64;
         for (k, m) in self.discs.kin.iter_mut().zip(&self.discs.motion) {
             if *m != crate::engine::discs::Motion::Free {
                 continue;
@@ -590,9 +562,10 @@ impl World {
             let (ux, uy) = (e[0][0] * dx + e[0][1] * dy, e[1][0] * dx + e[1][1] * dy);
             k.x += ux;
             k.y += uy;
-            moved = moved.max(ux.hypot(uy));
+            // Squares, one square root: libm's hypot per disc cost 5% of a compaction.
+            moved2 = moved2.max(ux * ux + uy * uy);
         }
-        self.disp_bound += moved;
+        self.disp_bound += moved2.sqrt();
     }
 
     /// Give the prescribed discs `discs` the velocity field v_i = l_ij (x_j − c_j) about
@@ -642,53 +615,26 @@ fn stale_after_load() -> bool {
     true
 }
 
-/// `v` cut at the offsets `bounds` (len = blocks + 1).
-fn split_by<'a, T>(v: &'a [T], bounds: &[u32]) -> Vec<&'a [T]> {
-    bounds.windows(2).map(|w| &v[w[0] as usize..w[1] as usize]).collect()
+/// Laps of the phase timer (nothing when timing is off).
+pub(crate) struct Clock<'a> {
+    times: &'a mut Option<PhaseTimes>,
+    last: Option<std::time::Instant>,
 }
 
-fn split_by_mut<'a, T>(mut v: &'a mut [T], bounds: &[u32]) -> Vec<&'a mut [T]> {
-    let mut out = Vec::with_capacity(bounds.len());
-    for w in bounds.windows(2) {
-        let (head, tail) = v.split_at_mut((w[1] - w[0]) as usize);
-        out.push(head);
-        v = tail;
+impl<'a> Clock<'a> {
+    fn new(times: &'a mut Option<PhaseTimes>) -> Self {
+        let last = times.map(|_| std::time::Instant::now());
+        Clock { times, last }
     }
-    out
-}
 
-/// (4.14) and (4.3) for one chunk of discs; returns (Σ|v|² + (ωr)², max |v|²).
-#[inline(always)]
-fn integrate_chunk<const GRAV: bool>(
-    kin: &mut [Kin],
-    rot: &mut [f64],
-    force: &[[f64; 3]],
-    integ: &[[f64; 4]],
-    dt: f64,
-    g: [f64; 2],
-) -> (f64, f64) {
-    let (mut sum, mut max) = (0.0f64, 0.0f64);
-    for (((k, th), f), c) in kin.iter_mut().zip(rot.iter_mut()).zip(force).zip(integ) {
-        let [c1, am, ai, ag] = *c;
-        // Work in registers: reading back just-stored fields stalls store forwarding.
-        let mut vx = k.vx * c1 + f[0] * am;
-        let mut vy = k.vy * c1 + f[1] * am;
-        if GRAV {
-            vx += g[0] * ag;
-            vy += g[1] * ag;
+    /// Add the time since the last lap to the field `f` picks.
+    pub(crate) fn lap(&mut self, f: impl FnOnce(&mut PhaseTimes) -> &mut f64) {
+        if let (Some(t), Some(last)) = (self.times.as_mut(), self.last) {
+            let now = std::time::Instant::now();
+            *f(t) += (now - last).as_secs_f64();
+            self.last = Some(now);
         }
-        let w = k.w * c1 + f[2] * ai;
-        k.vx = vx;
-        k.vy = vy;
-        k.w = w;
-        k.x += vx * dt;
-        k.y += vy * dt;
-        *th += w * dt;
-        let v2 = vx * vx + vy * vy;
-        sum += v2 + w * w * k.r * k.r;
-        max = max.max(v2);
     }
-    (sum, max)
 }
 
 /// A touching pair as seen by measurement code.
@@ -701,5 +647,15 @@ pub struct Contact {
     /// Centre distance.
     pub dist: f64,
     pub overlap: f64,
+    /// Normal and shear force of the last force pass.
     pub force: PairForce,
+}
+
+impl Contact {
+    /// The contact force on disc i, −Fn n + Fs t with t = (−n_y, n_x), along the current normal
+    /// (j gets the opposite).
+    pub fn force_on_i(&self) -> [f64; 2] {
+        let (f, n) = (&self.force, self.n);
+        [-f.fn_ * n[0] - f.ft * n[1], -f.fn_ * n[1] + f.ft * n[0]]
+    }
 }

@@ -177,7 +177,7 @@ pub fn cell_stress(w: &World) -> [[f64; 2]; 2] {
     let v = w.domain.area().unwrap_or(f64::NAN);
     let mut s = [[0.0; 2]; 2];
     for c in w.contacts() {
-        let f = [c.force.fx, c.force.fy];
+        let f = c.force_on_i();
         let l = [c.dist * c.n[0], c.dist * c.n[1]];
         for a in 0..2 {
             for b in 0..2 {

@@ -459,9 +459,34 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     ]
 }
 
-/// Make a dense sample (steps 1–3). Fails if the mode-1 approach never reaches its stress;
-/// later stages that hit their cycle limit are reported in [`SampleReport::stage_ends`].
+/// A sample after its frictionless stages (placement, pre-compaction, mode 1 and the
+/// hydrostatic servo, all with μ = 0): what every sample of the same [`SampleSpec::frictionless_key`]
+/// shares, whatever its friction and K0. [`finish`] makes the sample from it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Frictionless {
+    pub world: World,
+    pub apparatus: Apparatus,
+    pub solid_fraction_geometric: f64,
+    pub stage_cycles: Vec<u64>,
+    pub stage_ends: Vec<crate::apparatus::test::EndReason>,
+}
+
+impl SampleSpec {
+    /// The spec with what only the friction stages use (μ, K0) left out, as text (`{:?}`
+    /// writes every f64 exactly): equal keys, equal [`Frictionless`] states.
+    pub fn frictionless_key(&self) -> String {
+        format!("{:?}", SampleSpec { mu: 0.0, k0: 1.0, ..self.clone() })
+    }
+}
+
+/// Make a dense sample (steps 1–3): [`compact_frictionless`] then [`finish`].
 pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
+    finish(spec, compact_frictionless(spec)?)
+}
+
+/// Steps 1 and 2 and the frictionless stages of step 3. Fails if the mode-1 approach never
+/// reaches its stress; the hydrostatic stage may end at its cycle limit (the report shows it).
+pub fn compact_frictionless(spec: &SampleSpec) -> Result<Frictionless, SampleError> {
     let (pos, ty) = place(spec)?;
     let mut w = World::new(spec.types(0.0), Domain::Open)?;
     // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
@@ -476,7 +501,8 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
     let mut app = Apparatus::new(&mut w);
     let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
     app.refresh(&mut w);
-    let stages = compaction_stages(spec, w.params.dt);
+    let mut stages = compaction_stages(spec, w.params.dt);
+    stages.truncate(2);
     let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
     let mut run = TestRun::new(w, app, stages, vec![])?;
     let mut stage_cycles = Vec::new();
@@ -488,9 +514,8 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
             Event::StageDone { stage, reason } => {
                 stage_cycles.push(run.stage_cycles);
                 stage_ends.push(reason);
-                // The frictionless and friction stages may stop at their cycle limit (the
-                // sample is then less settled, which the report shows); the mode-1 approach
-                // must reach its stress.
+                // The frictionless stage may stop at its cycle limit (the sample is then less
+                // settled, which the report shows); the mode-1 approach must reach its stress.
                 if reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
                     let m = last.as_ref();
                     return Err(SampleError::NotConverged {
@@ -504,6 +529,29 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
                         }),
                     });
                 }
+            }
+            Event::Finished(_) => break,
+            Event::Progress => {}
+        }
+    }
+    let TestRun { world, apparatus, .. } = run;
+    Ok(Frictionless { world, apparatus, solid_fraction_geometric, stage_cycles, stage_ends })
+}
+
+/// The friction stages of step 3 from a [`Frictionless`] state made with the same
+/// [`SampleSpec::frictionless_key`]: the test's friction with servos on σ11, σ22 and σ12,
+/// then the relaxation, repeated while the relaxed stress is off its target.
+pub fn finish(spec: &SampleSpec, base: Frictionless) -> Result<Sample, SampleError> {
+    let Frictionless { world, apparatus, solid_fraction_geometric, mut stage_cycles, mut stage_ends } = base;
+    let friction = compaction_stages(spec, world.params.dt).split_off(2);
+    let mut run = TestRun::new(world, apparatus, friction, vec![])?;
+    let mut last = None;
+    loop {
+        match run.advance(u64::MAX)? {
+            Event::Extract(m) => last = Some(*m),
+            Event::StageDone { reason, .. } => {
+                stage_cycles.push(run.stage_cycles);
+                stage_ends.push(reason);
             }
             Event::Finished(_) => break,
             Event::Progress => {}

@@ -1,0 +1,80 @@
+//! Times the engine's cycle on a benchmark sample, for profilers: the prepared sample is cached
+//! (postcard) so that a run under `valgrind --tool=callgrind` spends its instructions in the
+//! cycle, not in the preparation.
+//!
+//! `cargo run --release -p disco-dem --example cycles -- [discs] [cycles] [threads] [cache-dir] [shake]`
+//! (defaults 1000, 2000, 1, `target/bench-samples`, 0; `shake` > 0 adds a velocity field of that
+//! amplitude and contact damping, so that contacts slide and the neighbour list rebuilds). Instruction counts of the timed part:
+//! `valgrind --tool=callgrind --toggle-collect='disco_dem::world::World::step' target/release/examples/cycles 1000 2000`
+use std::path::PathBuf;
+use std::time::Instant;
+
+use disco_dem::World;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let arg = |k: usize, d: &str| a.get(k).cloned().unwrap_or_else(|| d.to_string());
+    let n: usize = arg(1, "1000").parse().expect("discs");
+    let cycles: u64 = arg(2, "2000").parse().expect("cycles");
+    let threads: usize = arg(3, "1").parse().expect("threads");
+    let dir = PathBuf::from(arg(4, "target/bench-samples"));
+    let shake: f64 = arg(5, "0").parse().expect("shake amplitude");
+    let path = dir.join(format!("dense-{n}-seed1.postcard"));
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+    // A cache written by another build's format is remade.
+    let cached = std::fs::read(&path).ok().and_then(|b| postcard::from_bytes::<World>(&b).ok());
+    let mut w: World = match cached {
+        Some(w) => w,
+        None => {
+            let w = pool.install(|| disco_dem::prep::bench::dense_sample(n, 1)).expect("sample");
+            std::fs::create_dir_all(&dir).expect("cache dir");
+            std::fs::write(&path, postcard::to_stdvec(&w).expect("serialise")).expect("write cache");
+            w
+        }
+    };
+    if shake > 0.0 {
+        // A shear-like velocity field with contact damping: contacts slide, the list rebuilds.
+        for k in 0..w.discs().len() {
+            let d = w.discs().kin[k];
+            w.set_velocity(k, [d.vx + shake * (d.y * 0.1).sin(), d.vy + shake * (d.x * 0.1).cos()]);
+        }
+        w.set_contact_damping(1e-7);
+        w.set_global_damping(0.0);
+    }
+    w.prepare();
+    if std::env::var_os("DISCO_PHASES").is_some() {
+        w.set_phase_timing(true);
+    }
+    let t = Instant::now();
+    pool.install(|| w.run(cycles)).expect("stable run");
+    let s = t.elapsed().as_secs_f64();
+    // FNV-1a over every bit of the dynamic state: equal digests, bit-identical runs.
+    let mut h: u64 = 0xcbf29ce484222325;
+    let mut eat = |x: f64| {
+        for b in x.to_bits().to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+        }
+    };
+    for k in &w.discs().kin {
+        [k.x, k.y, k.vx, k.vy, k.w].into_iter().for_each(&mut eat);
+    }
+    w.discs().rot.iter().copied().for_each(&mut eat);
+    w.pairs().fs.iter().copied().for_each(&mut eat);
+    println!(
+        "{} discs, {} pairs, {cycles} cycles, {threads} threads: {s:.3} s, {:.3e} disc-cycles/s, state {h:016x}",
+        w.discs().len(),
+        w.pairs().len(),
+        w.discs().len() as f64 * cycles as f64 / s
+    );
+    println!("neighbour rebuilds {}", w.stats().rebuilds);
+    if let Some(p) = w.phase_times() {
+        let per = |x: f64| 1e3 * x / p.cycles as f64;
+        println!(
+            "ms/cycle: forces {:.4} integrate {:.4} checks {:.4} rebuild {:.4}",
+            per(p.forces_s),
+            per(p.integrate_s),
+            per(p.checks_s),
+            per(p.rebuild_s)
+        );
+    }
+}
