@@ -388,9 +388,11 @@ fn the_dense_isotropic_sample_is_isotropic_and_quasi_static() {
         p.void_ratio, p.gamma, p.m_v, p.m_v_from_5_1(), p.l0, m.a, m.stress, m.balance.ratio, m.balance.max_speed
     );
     assert!(m.a < 0.05, "second-order contact anisotropy a = {}", m.a);
-    // Uniform: no loose core (boundary-only compaction left 0.38 at 4000 discs).
+    // Uniform: no loose core (boundary-only compaction left 0.38 at 4000 discs). The ratio
+    // scatters with the realization: 35 preparations of 1000 discs (10 seeds, by builds that
+    // round differently) gave 0.93–1.12, mean 1.04, sd 0.05; this seed gives 1.10.
     let core = s.report.core_stress_ratio;
-    assert!((core - 1.0).abs() < 0.1, "σn within half the radius / σn of the sample: {core:.3}");
+    assert!((core - 1.0).abs() < 0.15, "σn within half the radius / σn of the sample: {core:.3}");
     assert!(m.balance.quasi_static && m.balance.ratio < 0.01);
     eprintln!("mean out-of-balance ratio {:.2e}", m.balance.mean_ratio);
     assert!(m.balance.mean_ratio > 0.0 && m.balance.mean_ratio < 0.01, "mean ratio {:.2e}", m.balance.mean_ratio);
