@@ -192,11 +192,19 @@ fn write_lammps(w: &World, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Nanoseconds this thread has run on a CPU (Linux's schedstat), so that a timing on a shared
+/// machine does not count the time other processes held the core.
+fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 #[derive(Serialize)]
 struct FeatureRow {
     feature: &'static str,
     detail: &'static str,
-    /// Median over rounds of the time per cycle, microseconds.
+    /// Median over rounds of the time per cycle, microseconds (the thread's CPU time where
+    /// Linux reports it, else wall time).
     us_per_cycle: f64,
     /// Median over rounds of this scene's time over the bare kernel's in the same round.
     relative: f64,
@@ -220,15 +228,23 @@ pub fn feature_costs(cycles: u64, rounds: usize, seed: u64, format: Format) -> a
     let bins = 36;
     let mut times = vec![Vec::with_capacity(rounds); scenes.len()];
     let mut extracts = 0usize;
+    // The scenes run on this thread (1000 discs stay below the engine's parallel threshold), so
+    // its CPU time is what they cost, whatever else the machine runs.
+    let clock = if thread_cpu_ns().is_some() { "thread CPU time" } else { "wall time" };
     for _ in 0..rounds {
         for (k, scene) in scenes.iter_mut().enumerate() {
             let t = Instant::now();
+            let cpu0 = thread_cpu_ns();
             // An extract is what the runner stores: measurement, fabric analysis, histograms.
             scene.run(cycles, &mut |run, m| {
                 let row = disco_runner::execute::extract_row(run, m, bins);
                 extracts += std::hint::black_box(row).1.len();
             })?;
-            times[k].push(t.elapsed().as_secs_f64() / cycles as f64);
+            let secs = match (cpu0, thread_cpu_ns()) {
+                (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
+                _ => t.elapsed().as_secs_f64(),
+            };
+            times[k].push(secs / cycles as f64);
         }
     }
     let median = |mut v: Vec<f64>| {
@@ -244,11 +260,11 @@ pub fn feature_costs(cycles: u64, rounds: usize, seed: u64, format: Format) -> a
             FeatureRow { feature: sc.name, detail: sc.detail, us_per_cycle: 1e6 * median(t.clone()), relative: median(rel), min_relative: lo, max_relative: hi }
         })
         .collect();
-    eprintln!("{rounds} rounds of {cycles} cycles per scene; {extracts} histogram rows computed");
+    eprintln!("{rounds} rounds of {cycles} cycles per scene, timed by {clock}; {extracts} histogram rows computed");
     match format {
         Format::Json => println!("{}", serde_json::to_string(&rows)?),
         Format::Table => {
-            println!("| feature | what runs | µs per cycle | × bare kernel (median, min–max over rounds) |");
+            println!("| feature | what runs | µs (CPU) per cycle | × bare kernel (median, min–max over rounds) |");
             println!("|---|---|---|---|");
             for r in &rows {
                 println!("| {} | {} | {:.1} | {:.2} ({:.2}–{:.2}) |", r.feature, r.detail, r.us_per_cycle, r.relative, r.min_relative, r.max_relative);
