@@ -5,7 +5,7 @@
 //! `cargo run --release -p disco-dem --example cycles -- [discs] [cycles] [threads] [cache-dir] [shake]`
 //! (defaults 1000, 2000, 1, `target/bench-samples`, 0; `shake` > 0 adds a velocity field of that
 //! amplitude and contact damping, so that contacts slide and the neighbour list rebuilds). Instruction counts of the timed part:
-//! `valgrind --tool=callgrind --toggle-collect='disco_dem::world::World::step' target/release/examples/cycles 1000 2000`
+//! `valgrind --tool=callgrind --toggle-collect='disco_dem::engine::world::World::step' target/release/examples/cycles 1000 2000`
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -48,18 +48,8 @@ fn main() {
     let t = Instant::now();
     pool.install(|| w.run(cycles)).expect("stable run");
     let s = t.elapsed().as_secs_f64();
-    // FNV-1a over every bit of the dynamic state: equal digests, bit-identical runs.
-    let mut h: u64 = 0xcbf29ce484222325;
-    let mut eat = |x: f64| {
-        for b in x.to_bits().to_le_bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
-        }
-    };
-    for k in &w.discs().kin {
-        [k.x, k.y, k.vx, k.vy, k.w].into_iter().for_each(&mut eat);
-    }
-    w.discs().rot.iter().copied().for_each(&mut eat);
-    w.pairs().fs.iter().copied().for_each(&mut eat);
+    // Equal digests, bit-identical runs.
+    let h = w.state_digest();
     println!(
         "{} discs, {} pairs, {cycles} cycles, {threads} threads: {s:.3} s, {:.3e} disc-cycles/s, state {h:016x}",
         w.discs().len(),

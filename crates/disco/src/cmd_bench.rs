@@ -115,7 +115,7 @@ pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format,
         peak_rss_mib: peak_rss_mib(),
         state_bytes_per_disc: w.memory_bytes() as f64 / n as f64,
         phases,
-        state_digest: format!("{:016x}", state_digest(&w)),
+        state_digest: format!("{:016x}", w.state_digest()),
         dt: w.params().dt,
         alpha: w.params().alpha,
         skin: w.params().skin,
@@ -149,22 +149,6 @@ pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format,
         }
     }
     Ok(())
-}
-
-/// FNV-1a over the bits of every position, velocity, rotation and shear spring.
-fn state_digest(w: &World) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    let mut eat = |x: f64| {
-        for b in x.to_bits().to_le_bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x100000001b3);
-        }
-    };
-    for k in &w.discs().kin {
-        [k.x, k.y, k.vx, k.vy, k.w].into_iter().for_each(&mut eat);
-    }
-    w.discs().rot.iter().copied().for_each(&mut eat);
-    w.pairs().fs.iter().copied().for_each(&mut eat);
-    h
 }
 
 /// The process's peak resident set (Linux `VmHWM`), MiB; None elsewhere.

@@ -346,6 +346,23 @@ impl World {
         }
     }
 
+    /// FNV-1a over the bits of every position, velocity, rotation and shear spring: equal
+    /// digests for bit-identical runs (the benchmark's check across thread counts).
+    pub fn state_digest(&self) -> u64 {
+        let mut h: u64 = 0xcbf29ce484222325;
+        let mut eat = |x: f64| {
+            for b in x.to_bits().to_le_bytes() {
+                h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+            }
+        };
+        for k in &self.discs.kin {
+            [k.x, k.y, k.vx, k.vy, k.w].into_iter().for_each(&mut eat);
+        }
+        self.discs.rot.iter().copied().for_each(&mut eat);
+        self.pairs.fs.iter().copied().for_each(&mut eat);
+        h
+    }
+
     /// Bytes held by the scene's discs and pairs (what a cycle works on).
     pub fn memory_bytes(&self) -> usize {
         self.discs.memory_bytes() + self.pairs.memory_bytes()
