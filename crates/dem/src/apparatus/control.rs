@@ -149,6 +149,22 @@ impl ActiveControl {
             .fold(0.0, f64::max)
     }
 
+    /// The servo component furthest from its final target: (component, target, measured,
+    /// relative error), normalised as in [`ActiveControl::final_error`].
+    pub fn worst(&self, stress: &Tensor) -> Option<(crate::apparatus::servo::Component, f64, f64, f64)> {
+        let sn = 0.5 * (stress[0][0] + stress[1][1]);
+        let reference = self.control.normal_reference().unwrap_or(sn.abs());
+        self.control
+            .servos
+            .iter()
+            .map(|s| {
+                let norm = if s.target.abs() > 0.0 { s.target.abs() } else { reference };
+                let m = s.component.of(stress);
+                (s.component, s.target, m, (m - s.target).abs() / norm)
+            })
+            .max_by(|a, b| a.3.total_cmp(&b.3))
+    }
+
     /// True once every ramp has reached its final target.
     pub fn ramps_done(&self, cycle: u64) -> bool {
         let e = cycle.saturating_sub(self.start_cycle);

@@ -20,6 +20,7 @@ use thiserror::Error;
 use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
 use crate::apparatus::control::{ActiveControl, Apparatus};
 use crate::engine::health::DemError;
+use crate::engine::stability::ServoWatch;
 use crate::apparatus::stage::{DynamicRule, EndCondition, OnDynamic, Stage};
 use crate::engine::world::World;
 
@@ -31,6 +32,12 @@ pub enum TestError {
         "cycle {cycle}, stage {stage}: the sample became dynamic (out-of-balance ratio {ratio:.3e} above {limit:.3e} at {extracts} extracts in a row)"
     )]
     Dynamic { cycle: u64, stage: usize, ratio: f64, limit: f64, extracts: u32 },
+    /// See [`ServoWatch`].
+    #[error(
+        "cycle {cycle}, stage {stage}: the servo cannot hold its target: {component:?} = {measured:.4e} against {target:.4e} \
+         ({:.0}% off since cycle {since}); {cause}", 100.0 * error
+    )]
+    ServoLost { cycle: u64, stage: usize, since: u64, component: crate::apparatus::servo::Component, target: f64, measured: f64, error: f64, cause: String },
 }
 
 /// Why a stage ended.
@@ -97,6 +104,8 @@ pub struct TestRun {
     dynamic_run: u32,
     /// Global damping α outside relaxation.
     base_alpha: f64,
+    /// Whether the current stage's servo holds its target.
+    servo_watch: ServoWatch,
     finished: Option<FinishReason>,
     /// Derived world data are current (false after deserialisation).
     #[serde(skip)]
@@ -138,6 +147,7 @@ impl TestRun {
             dynamic: DynamicRule::default(),
             dynamic_run: 0,
             base_alpha,
+            servo_watch: Default::default(),
             finished: None,
             ready: true,
         })
@@ -194,6 +204,11 @@ impl TestRun {
         self.stage_cycles = 0;
         self.stage_strain0 = self.apparatus.gauge.eps;
         self.void_ratios.clear();
+        // A servo that holds stresses while a strain rate is prescribed is judged from the
+        // start; a stage driven by its servo alone (a compaction, an unload) is not watched.
+        let loads = st.control.rate.iter().flatten().any(|&r| r != 0.0);
+        self.servo_watch =
+            if loads && !st.control.servos.is_empty() { ServoWatch::holding() } else { ServoWatch::default() };
     }
 
     /// Run at most `max_cycles` cycles, returning at the first event.
@@ -253,6 +268,12 @@ impl TestRun {
             let stress = self.apparatus.stress;
             active.integrate(&stress, sc, every);
             self.apparatus.rate = active.rate(&stress, sc);
+            if !active.control.servos.is_empty() && active.ramps_done(sc) {
+                let span = (2 * active.control.integral_cycles).max(20 * every);
+                if let Some(since) = self.servo_watch.observe(active.final_error(&stress), self.world.cycle, span) {
+                    return Err(self.servo_lost(since));
+                }
+            }
             end = self.check_end(sc).map(EndReason::Condition);
         } else if let Some(k) = st.until.iter().position(|u| matches!(u, EndCondition::Cycles(n) if sc >= *n)) {
             end = Some(EndReason::Condition(k));
@@ -260,11 +281,37 @@ impl TestRun {
         if end.is_none() && sc >= st.max_cycles {
             end = Some(EndReason::CycleLimit);
         }
+        if end.is_some()
+            && let Some(since) = self.servo_watch.off_since()
+        {
+            // A stage shorter than the watch's span still may not end off its target.
+            return Err(self.servo_lost(since));
+        }
         let extract_due = st.extract_every > 0 && sc.is_multiple_of(st.extract_every);
         if end.is_some() || extract_due {
             self.request_extract(end)?;
         }
         Ok(())
+    }
+
+    /// The error of a servo that lost its target since cycle `since`, with its likely cause.
+    fn servo_lost(&self, since: u64) -> TestError {
+        let stress = self.apparatus.stress;
+        let active = self.active.as_ref().expect("stage begun");
+        let (component, target, measured, error) = active.worst(&stress).expect("a servo");
+        let gamma = crate::apparatus::measure::packing(&self.world, &self.apparatus.boundary).gamma;
+        let cause = if gamma < 1.0 {
+            format!("the sample lost its contact network ({gamma:.2} loaded contacts per disc)")
+        } else if measured.abs() > target.abs() {
+            "the sample is more compressed than the servo can relax: the loading rate outruns the servo's gain, or the gain \
+             is so high that it oscillates"
+                .to_string()
+        } else {
+            "the sample is less compressed than the servo can load: the loading rate outruns the servo's gain, or the gain \
+             is too low"
+                .to_string()
+        };
+        TestError::ServoLost { cycle: self.world.cycle, stage: self.stage, since, component, target, measured, error, cause }
     }
 
     fn check_end(&self, sc: u64) -> Option<usize> {

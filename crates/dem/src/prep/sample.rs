@@ -544,7 +544,9 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
             cycles: world.cycle,
             what: format!(
                 "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
-                 (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step fraction may help",
+                 (out-of-balance ratio {:.2e}): the packing does not hold its stress once the boundary is frozen \
+                 (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, and |σn|/kn·r outside \
+                 the range of `stability::confining_stress`)",
                 final_state.stress[0][0],
                 final_state.stress[1][1],
                 100.0 * off(&final_state),

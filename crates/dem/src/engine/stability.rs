@@ -1,0 +1,486 @@
+//! Stability ranges: which values of each setting run, and why the others are refused.
+//!
+//! This module is the one owner of those ranges. Each function takes a setting (with what it
+//! depends on) and returns `Err(Refusal)` with the reason when the value is outside its range;
+//! campaign validation (`disco-runner`) calls them and turns a refusal into a `file:line:col`
+//! error, and the engine calls the same functions where it accepts a value. The runtime rule
+//! for a servo that cannot hold its target ([`ServoWatch`]) is here too.
+//!
+//! The limits come from the extremes matrix (`crates/runner/tests/support/extremes.rs`; the
+//! table: `scripts/extremes.sh`), which runs every setting past its edge on prepared samples
+//! of 50 discs sheared at constant σn (load path 1) and records where the results leave their
+//! physical bounds; each reason quotes what was measured there.
+//!
+//! Conventions: a *rate* or a servo *gain* is strain per cycle (the campaign's unit; the
+//! executor turns it into strain per unit time). Stresses are tension positive, so a
+//! confining stress is negative. The thesis's material (kn·r = 3.75e10, ρ = 1, σn = −2.0e6)
+//! has |σn|/kn·r = 5.3e-5.
+
+use std::fmt;
+
+/// A value outside its stability range, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Refusal {
+    /// The setting, as campaigns name it.
+    pub setting: &'static str,
+    pub reason: String,
+}
+
+impl fmt::Display for Refusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.reason)
+    }
+}
+
+impl std::error::Error for Refusal {}
+
+type Checked = Result<(), Refusal>;
+
+fn refuse(setting: &'static str, reason: String) -> Checked {
+    Err(Refusal { setting, reason })
+}
+
+fn finite(setting: &'static str, x: f64) -> Checked {
+    if x.is_finite() { Ok(()) } else { refuse(setting, format!("must be a finite number, found {x}")) }
+}
+
+/// Largest time-step fraction of the critical step (4.15) at which the apparatus holds its
+/// stresses. Measured (50 discs, pure shear to εt = 1%): σn within 2–4% for 0.05–0.3, but
+/// 37%, 70% and 83% off its target at 0.5, 0.7 and 0.9 — the responsive boundary discs
+/// respond to last cycle's forces (see `control.rs`) and that lag grows with Δt; at 1 and
+/// above a single contact diverges.
+pub const MAX_TIME_STEP_FRACTION: f64 = 0.3;
+
+/// Δt as a fraction of the critical step 2√(m/k) (4.15).
+pub fn time_step_fraction(f: f64) -> Checked {
+    finite("time_step_fraction", f)?;
+    if f <= 0.0 {
+        return refuse("time_step_fraction", format!("must be > 0, found {f}"));
+    }
+    if f >= 1.0 {
+        return refuse(
+            "time_step_fraction",
+            format!("{f} is at or above the critical step 2√(m/k) (4.15), where the integration diverges; use 0.1–0.25"),
+        );
+    }
+    if f > MAX_TIME_STEP_FRACTION {
+        return refuse(
+            "time_step_fraction",
+            format!(
+                "{f} is above {MAX_TIME_STEP_FRACTION}: the servo no longer holds its stress with responsive boundary discs \
+                 (measured σn 37% off its target at 0.5, 83% at 0.9; within 4% up to 0.3); use 0.1–0.25"
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Global damping α (4.10) as a fraction `d` of 2/Δt_crit, at time-step fraction `f`, times
+/// `boost` (the relaxation's multiplier; 1 outside relaxation). The update (4.14) multiplies
+/// the velocity by (1 − αΔt/2)/(1 + αΔt/2) each cycle, and αΔt/2 = d·f·boost: at 1 or more
+/// that factor is ≤ 0, so every velocity stops or reverses in one step — not damping but
+/// noise. Measured (50 discs, pure shear to εt = 3%): every d from 0 to 20 ran (σn within
+/// 2–10%), but φ_max rose from 10° (d = 0.03) to 27° (d = 3) and 38° (d = 20): heavy damping
+/// makes the sample stronger, so results depend on it — the loading uses 0.03.
+pub fn global_damping(d: f64, f: f64, boost: f64) -> Checked {
+    finite("damping", d)?;
+    if d < 0.0 {
+        return refuse("damping", format!("must be ≥ 0, found {d}"));
+    }
+    let a = d * f * boost;
+    if a >= 1.0 {
+        let what = if boost > 1.0 { format!(" (×{boost} while relaxing)") } else { String::new() };
+        return refuse(
+            "damping",
+            format!(
+                "{d}{what} at time-step fraction {f} gives αΔt/2 = {a:.3} ≥ 1: the update (4.14) would stop or reverse every \
+                 velocity each cycle; use d < {:.3} (the loading uses 0.03)",
+                1.0 / (f * boost)
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest contact damping ratio ζ = β/Δt_crit (the dashpot cn = β kn (4.7) of a contact of
+/// two critical discs, over critical damping 2√(k m_red)). Explicit dashpots on a single
+/// contact are stable up to ζ = (1 − f²)/(2f) (2.4 at f = 0.2), but a dense packing has
+/// higher frequencies: measured (50 discs, pure shear), ζ = 0.49 ran within bounds, at 0.98
+/// the servo lost σn (47% off), 1.5 and 2.4 stopped dynamic within 1.3% strain, 4.9 diverged.
+pub const MAX_CONTACT_DAMPING_RATIO: f64 = 0.5;
+
+/// Contact damping β (time units, cn = β kn (4.7)) on discs whose critical step is `dt_crit`.
+pub fn contact_damping(beta: f64, dt_crit: f64) -> Checked {
+    finite("beta", beta)?;
+    if beta < 0.0 {
+        return refuse("beta", format!("must be ≥ 0, found {beta}"));
+    }
+    let zeta = beta / dt_crit;
+    if zeta > MAX_CONTACT_DAMPING_RATIO {
+        return refuse(
+            "beta",
+            format!(
+                "β = {beta:e} is {zeta:.3e} × critical contact damping (ζ = β/Δt_crit, Δt_crit = {dt_crit:.3e}): above \
+                 ζ = {MAX_CONTACT_DAMPING_RATIO} explicit dashpots disturb a dense packing (measured: at ζ = 0.98 the servo \
+                 lost σn, 1.5 stopped dynamic, 4.9 diverged); use β ≤ {:.3e} (ζ = 0.1 is β = {:.3e})",
+                MAX_CONTACT_DAMPING_RATIO * dt_crit,
+                0.1 * dt_crit
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// The range of the servo gain, as g·kn·r/|σ| (g in strain per cycle): the suggested gain
+/// (`apparatus::stage::suggested_gain`) is 0.05. Measured (50 discs, pure shear at 5e-7 per cycle):
+/// 0.0019 left σn 87% off its target and 0.019 14% off; 0.056–0.19 held it within 5%; 0.56
+/// and 1.9 overshot until the sample went dynamic; 19 broke the contact network (γ = 0.35);
+/// 0.5 per cycle (9400) overlapped discs by 12% at once.
+pub const SERVO_GAIN_RANGE: (f64, f64) = (0.025, 0.25);
+
+/// A servo gain `g` (strain per cycle at 100% stress error) holding stresses of magnitude
+/// `sigma` on discs of stiffness `kn_r`.
+pub fn servo_gain(g: f64, sigma: f64, kn_r: f64) -> Checked {
+    finite("gain", g)?;
+    if g <= 0.0 {
+        return refuse("gain", format!("must be > 0, found {g}"));
+    }
+    let s = g * kn_r / sigma.abs();
+    let (lo, hi) = SERVO_GAIN_RANGE;
+    let unit = sigma.abs() / kn_r;
+    if s < lo || s > hi {
+        let why = if s < lo {
+            "too weak to hold the stress (measured: 0.019 left σn 14% off its target)"
+        } else {
+            "it overshoots until the sample goes dynamic (measured at 0.56; 0.5 per cycle overlaps discs at once)"
+        };
+        return refuse(
+            "gain",
+            format!(
+                "gain {g:e} per cycle is {s:.3} × |σn|/kn·r = {unit:.3e}: {why}; use {:.2e}–{:.2e} per cycle \
+                 (the default, 0.05 × |σn|/kn·r, is {:.2e})",
+                lo * unit,
+                hi * unit,
+                0.05 * unit
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest prescribed strain rate relative to the servo's gain (both per cycle) in a stage
+/// that holds stresses: the servo's largest correction per cycle is its gain, so it cannot
+/// hold σ against a shear that dilates the sample faster. Measured (50 discs, pure shear,
+/// default gain 2.7e-6): rate/gain 0.19–1.9 held σn within 5–8%, 7.5 left it 93% off, 37
+/// 960% off.
+pub const MAX_RATE_OVER_GAIN: f64 = 2.0;
+
+/// Largest prescribed strain rate per cycle in any stage: at 1e-2 the boundary of a 50-disc
+/// sample moves about a twentieth of a radius per cycle and discs overlap beyond the limit
+/// within a few cycles (measured); the thesis sheared at 5e-7.
+pub const MAX_RATE: f64 = 1e-3;
+
+/// A stage's largest prescribed strain-rate component `rate` (per cycle), and the gain of its
+/// servo (per cycle) if it holds stresses.
+pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
+    finite("strain_rate", rate)?;
+    let r = rate.abs();
+    if r > MAX_RATE {
+        return refuse(
+            "strain_rate",
+            format!("{rate:e} per cycle is above {MAX_RATE:e}: the boundary moves so far each cycle that discs overlap at once (measured at 1e-2); the thesis sheared at 5e-7"),
+        );
+    }
+    if let Some(g) = servo_gain
+        && r > MAX_RATE_OVER_GAIN * g
+    {
+        return refuse(
+            "strain_rate",
+            format!(
+                "{rate:e} per cycle is {:.1} × the servo's gain {g:e} per cycle: the servo corrects at most its gain per cycle, \
+                 so it cannot hold the stress against this rate (measured: 7.5 × left σn 93% off its target); use a rate ≤ \
+                 {:.2e}, a larger `gain`, or `cycles_scale` (stiffer discs need √(kn·r/3.75e10) times more cycles)",
+                r / g,
+                MAX_RATE_OVER_GAIN * g
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// The range of |σn|/kn·r over which a sample can be prepared and sheared: the overlaps of
+/// the contacts are about 4|σn|/kn·r of a radius. Measured (50 discs, μ = 0.5): 5.3e-7 and
+/// below never compacted (the servo gain scales with |σn|, so it never closes the gaps: the
+/// sample stays gas-like, σ ≈ 0); 5.3e-6 and 5.3e-5 (the thesis) ran within bounds; at
+/// 1.6e-4 the sample sheared with φ_max = 3.2° (no friction mobilised), at 5.3e-4 the
+/// responsive boundary absorbed the shear (εt 0.4% after 20 million cycles), at 1.6e-3
+/// φ_max = 3.5° again; 5.3e-3 never reached its stress in compaction.
+pub const STRESS_OVER_STIFFNESS_RANGE: (f64, f64) = (3.0e-6, 1.0e-4);
+
+/// Confining stress `sigma_n` (tension positive, so < 0) on discs of stiffness `kn_r`.
+pub fn confining_stress(sigma_n: f64, kn_r: f64) -> Checked {
+    finite("sigma_n", sigma_n)?;
+    if sigma_n >= 0.0 {
+        return refuse("sigma_n", format!("must be < 0 (compression, tension-positive convention), found {sigma_n}"));
+    }
+    let r = sigma_n.abs() / kn_r;
+    let (lo, hi) = STRESS_OVER_STIFFNESS_RANGE;
+    if r < lo {
+        return refuse(
+            "sigma_n",
+            format!(
+                "|σn|/kn·r = {r:.2e} is below {lo:e}: the sample never compacts (measured at 5.3e-7: the servo, whose gain \
+                 scales with |σn|, never closed the gaps and the relaxed sample carried no stress); use |σn| ≥ {:.2e} for \
+                 kn·r = {kn_r:e}",
+                lo * kn_r
+            ),
+        );
+    }
+    if r > hi {
+        return refuse(
+            "sigma_n",
+            format!(
+                "|σn|/kn·r = {r:.2e} is above {hi:e}: contacts overlap by about {:.1}% of a radius and the responsive boundary \
+                 no longer shears the sample (measured: φ_max = 3.2° at 1.6e-4 with μ = 0.5; εt 0.4% after 20 million cycles \
+                 at 5.3e-4); \
+                 use |σn| ≤ {:.2e} for kn·r = {kn_r:e}, or stiffer discs",
+                400.0 * r,
+                hi * kn_r
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// K0 = σ22/σ11 of a prepared sample the compaction reaches. Measured (50 discs): 0.5 and
+/// 1.5 prepared; 0.2, 2 and 5 did not hold their stress when the boundary was frozen
+/// (111%, 9% and 131% off after four re-compactions); 400 discs prepared at 2.
+pub const K0_RANGE: (f64, f64) = (0.5, 2.0);
+
+/// K0 of the prepared sample.
+pub fn k0(k0: f64) -> Checked {
+    finite("k0", k0)?;
+    let (lo, hi) = K0_RANGE;
+    if !(lo..=hi).contains(&k0) {
+        return refuse(
+            "k0",
+            format!(
+                "{k0} is outside {lo}–{hi}: the compaction cannot hold a sample that far from isotropic once the boundary \
+                 is frozen (measured at 50 discs: K0 = 0.2 and 5 ended 111% and 131% off)"
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Interparticle friction μ (no upper limit: μ = 10 ran within bounds).
+pub fn friction(mu: f64) -> Checked {
+    finite("mu", mu)?;
+    if mu < 0.0 {
+        return refuse("mu", format!("must be ≥ 0, found {mu}"));
+    }
+    Ok(())
+}
+
+/// Fewest discs of a sample: with fewer, nearly every disc is a boundary disc and the
+/// compaction does not settle (measured: 10 discs ended 36% off their stress; 20 and 50 ran).
+pub const MIN_DISCS: usize = 20;
+/// Most discs of a sample: memory (see [`memory_estimate`]) and time — 1e5 discs cycle at
+/// 6.6 ms per cycle on one core, and a preparation runs hundreds of thousands of cycles.
+pub const MAX_DISCS: usize = 1_000_000;
+
+/// Bytes a sample of `n` discs needs while it is prepared and run: per disc 128 bytes of
+/// state (kinematics, rotation, type, motion, force, integration factors), per neighbour
+/// pair (about 3 per disc) 100 bytes (key, image, spring, force, constants), the placement
+/// grid and the convex hull's order; times 2 for the copy a checkpoint serialises.
+pub fn memory_estimate(n: usize) -> u64 {
+    let per_disc = 128 + 3 * 100 + 64;
+    2 * (n as u64) * per_disc
+}
+
+/// Number of discs of a sample.
+pub fn disc_count(n: usize) -> Checked {
+    if n < MIN_DISCS {
+        return refuse(
+            "discs",
+            format!("a sample needs at least {MIN_DISCS} discs, found {n}: with fewer nearly every disc is on the boundary and the compaction does not settle (measured: 10 discs ended 36% off their stress)"),
+        );
+    }
+    if n > MAX_DISCS {
+        return refuse(
+            "discs",
+            format!(
+                "{n} discs is above {MAX_DISCS}: it needs about {:.1} GB and, at the measured 1.5e7 disc-cycles per second, \
+                 {:.0} hours per million cycles",
+                memory_estimate(n) as f64 / 1e9,
+                n as f64 * 1e6 / 1.5e7 / 3600.0
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest kn·r/ρ relative to the thesis's material: every stage of a stiffer material
+/// needs √(ratio) times more cycles (the critical step (4.15) shrinks as 1/√k); at 1e4 that
+/// is 100 times the thesis's (measured: 1000 × took 38 million cycles to prepare 50 discs).
+pub const MAX_STIFFNESS_RATIO: f64 = 1e4;
+
+/// Contact stiffness kn·r and density ρ.
+pub fn stiffness(kn_r: f64, density: f64) -> Checked {
+    finite("kn_r", kn_r)?;
+    finite("density", density)?;
+    if kn_r <= 0.0 {
+        return refuse("kn_r", format!("must be > 0, found {kn_r}"));
+    }
+    if density <= 0.0 {
+        return refuse("density", format!("must be > 0, found {density}"));
+    }
+    let ratio = (kn_r / density) / 3.75e10;
+    if ratio > MAX_STIFFNESS_RATIO {
+        return refuse(
+            "kn_r",
+            format!(
+                "kn·r/ρ = {:.3e} is {ratio:.2e} × the thesis's 3.75e10: every stage would need {:.0} × the cycles (the \
+                 critical step (4.15) shrinks as 1/√k); the limit is {MAX_STIFFNESS_RATIO:e} × (100 × the cycles)",
+                kn_r / density,
+                ratio.sqrt()
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest ratio of the largest to the smallest radius: the neighbour grid's cells are sized
+/// for the largest disc, so each holds about ratio² small ones, and the smallest sets Δt
+/// (∝ r^1.5): at 20, 400 small discs share a cell.
+pub const MAX_RADIUS_RATIO: f64 = 20.0;
+
+/// The radii of a size distribution.
+pub fn radius_ratio(r_min: f64, r_max: f64) -> Checked {
+    let ratio = r_max / r_min;
+    if !(ratio <= MAX_RADIUS_RATIO) {
+        return refuse(
+            "radii",
+            format!(
+                "the largest radius is {ratio:.1} × the smallest, above {MAX_RADIUS_RATIO}: each neighbour cell (sized for the \
+                 largest disc) would hold about {:.0} small discs and the smallest sets the time step",
+                ratio * ratio
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// "Servo unable to hold its target", judged at the apparatus's control updates of a stage
+/// that holds stresses while it prescribes a strain rate (shear at constant σn, biaxial
+/// compression at constant σ11): the largest relative error of its servo components (against
+/// their final targets, ramps done) above [`ServoWatch::LOST`] for `span` cycles in a row, or
+/// still above it when the stage ends, means the servo has lost the stress — the stage's rate
+/// outruns it, it oscillates, or the contact network is gone — and the test stops with an
+/// error instead of recording stresses that are not the ones asked for.
+///
+/// A stage driven by its servo alone (a compaction, an unload) approaches its target from
+/// afar, which is not a failure; it ends by its own condition or cycle limit ([`ServoWatch`]
+/// then starts as *not captured* and judges only after the error first falls within
+/// [`ServoWatch::CAPTURE`] — the sample preparation's stages are not watched at all: they
+/// have their own convergence checks and re-compactions).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ServoWatch {
+    watched: bool,
+    captured: bool,
+    /// First cycle of the current run of updates above [`ServoWatch::LOST`].
+    off_since: Option<u64>,
+}
+
+impl ServoWatch {
+    /// Within 5% of the target: captured.
+    pub const CAPTURE: f64 = 0.05;
+    /// Beyond 25% of the target (measured while shearing 20–50 discs within bounds: the
+    /// error stays under 11% once captured).
+    pub const LOST: f64 = 0.25;
+
+    /// A watch for a servo that first approaches its target.
+    pub fn new() -> Self {
+        ServoWatch { watched: true, captured: false, off_since: None }
+    }
+
+    /// A watch for a servo that holds its target from the start.
+    pub fn holding() -> Self {
+        ServoWatch { watched: true, captured: true, off_since: None }
+    }
+
+    /// The first cycle of the current excursion beyond [`ServoWatch::LOST`], if the servo is
+    /// off its target now.
+    pub fn off_since(&self) -> Option<u64> {
+        self.off_since
+    }
+
+    /// The servo's largest relative error `error` at `cycle`; `Some(first cycle)` of the run
+    /// above [`ServoWatch::LOST`] once it has lasted `span` cycles.
+    pub fn observe(&mut self, error: f64, cycle: u64, span: u64) -> Option<u64> {
+        if !self.watched {
+            return None;
+        }
+        if !self.captured {
+            self.captured = error <= Self::CAPTURE;
+            return None;
+        }
+        if error.is_nan() || error > Self::LOST {
+            let since = *self.off_since.get_or_insert(cycle);
+            return (cycle - since >= span).then_some(since);
+        }
+        self.off_since = None;
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_thesis_settings_are_inside_every_range() {
+        assert!(time_step_fraction(0.2).is_ok() && time_step_fraction(0.25).is_ok() && time_step_fraction(0.1).is_ok());
+        assert!(global_damping(0.03, 0.25, 10.0).is_ok());
+        assert!(servo_gain(0.05 * 2e6 / 3.75e10, -2e6, 3.75e10).is_ok());
+        assert!(loading_rate(5e-7, Some(0.05 * 2e6 / 3.75e10)).is_ok());
+        assert!(confining_stress(-2e6, 3.75e10).is_ok() && confining_stress(-2e6, 3.75e11).is_ok());
+        assert!(k0(1.0).is_ok() && k0(1.5).is_ok());
+        assert!(disc_count(1000).is_ok() && stiffness(3.75e10, 1.0).is_ok() && stiffness(3.75e11, 1.0).is_ok());
+    }
+
+    #[test]
+    fn refusals_say_why() {
+        // The runner README once suggested these: both unstable at the standard step.
+        let e = contact_damping(0.05, 2.05e-5).unwrap_err();
+        assert!(e.reason.contains("critical contact damping"), "{e}");
+        let e = servo_gain(0.5, -2e6, 3.75e10).unwrap_err();
+        assert!(e.reason.contains("overshoots"), "{e}");
+        assert!(time_step_fraction(1.0).unwrap_err().reason.contains("critical step"));
+        assert!(global_damping(6.0, 0.2, 1.0).unwrap_err().reason.contains("reverse"));
+        assert!(loading_rate(1e-5, Some(2.7e-6)).unwrap_err().reason.contains("cannot hold"));
+        assert!(confining_stress(-2e8, 3.75e10).unwrap_err().reason.contains("overlap"));
+        assert!(disc_count(3).is_err() && disc_count(10_000_000).unwrap_err().reason.contains("GB"));
+        assert!(stiffness(1e300, 1.0).is_err() && stiffness(f64::INFINITY, 1.0).is_err());
+        assert!(friction(f64::NAN).is_err() && k0(f64::INFINITY).is_err());
+    }
+
+    #[test]
+    fn a_servo_is_lost_only_after_capture_and_a_sustained_excursion() {
+        let mut w = ServoWatch::new();
+        // Approaching from afar: not judged.
+        assert_eq!(w.observe(0.7, 10, 100), None);
+        assert_eq!(w.observe(0.04, 20, 100), None);
+        // A short excursion is forgiven.
+        assert_eq!(w.observe(0.5, 30, 100), None);
+        assert_eq!(w.observe(0.1, 40, 100), None);
+        // A sustained one is not.
+        assert_eq!(w.observe(0.5, 50, 100), None);
+        assert_eq!(w.observe(0.6, 149, 100), None);
+        assert_eq!(w.observe(f64::NAN, 150, 100), Some(50));
+        // Holding from the start: judged at once.
+        let mut h = ServoWatch::holding();
+        assert_eq!(h.observe(0.4, 0, 10), None);
+        assert_eq!(h.observe(0.4, 10, 10), Some(0));
+    }
+}
