@@ -25,6 +25,7 @@ use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
 use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
+use disco_dem::{Domain, World};
 use disco_fabric::ContactVector;
 
 use crate::executor::{Executor, JobError, JobSink};
@@ -235,6 +236,21 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
     by.min().unwrap_or(20_000).min(st.max_cycles)
 }
 
+/// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
+/// dem stages of its load path, validated.
+fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
+    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
+    let (crit, _) = world.critical_time_step();
+    let dt_standard = FRAC_STANDARD * crit;
+    let dt = world.params().dt;
+    let stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
+    for s in &stages {
+        // dt-dependent quantities were computed with the world's Δt; per-time rates too.
+        s.validate().map_err(fatal)?;
+    }
+    Ok(stages)
+}
+
 fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     if job.stages.is_empty() {
         return Err(fatal("the job has no stages"));
@@ -243,15 +259,8 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     world.set_friction(job.material.mu);
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
-    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
-    let (crit, _) = world.critical_time_step();
-    let dt_standard = FRAC_STANDARD * crit;
+    let stages = stages_for(job, &mut world)?;
     let dt = world.params().dt;
-    let mut stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
-    for s in &mut stages {
-        // dt-dependent quantities were computed with the world's Δt; per-time rates too.
-        s.validate().map_err(fatal)?;
-    }
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
@@ -370,6 +379,18 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
 }
 
 impl Executor for PhysicsExecutor {
+    /// The sample's size distribution and material, and the stages on a world of the
+    /// sample's disc types at the job's time step: what [`Executor::execute`] validates
+    /// before it prepares anything.
+    fn check(&self, job: &JobSpec) -> Result<(), JobError> {
+        if job.stages.is_empty() {
+            return Err(fatal("the job has no stages"));
+        }
+        let spec = sample_spec(job)?;
+        let mut world = World::new(spec.types(job.material.mu), Domain::Open).map_err(fatal)?;
+        stages_for(job, &mut world).map(|_| ())
+    }
+
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
         let bins = (job.extract.bins as usize).max(1);
         let mut st: State = match resume {
@@ -426,6 +447,15 @@ impl Executor for PhysicsExecutor {
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    if reason == EndReason::CycleLimit && job.stages.get(stage).is_some_and(|s| s.end.max_cycles.is_none()) {
+                        // The user gave no cap, so this is not an end they asked for.
+                        let eps = st.extracts.last().and_then(|e| e.eps_t).unwrap_or(f64::NAN);
+                        return Err(fatal(format!(
+                            "cycle {now}: stage '{}' ran into the cap of {DEFAULT_MAX_CYCLES} cycles (no `max_cycles` given) \
+                             before its end condition, at εt = {eps:.4}: the loading does not progress",
+                            stage_name(&st.run, stage)
+                        )));
+                    }
                     // The state is still that of the stage's last extract.
                     if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
                         sink.snapshot(Snapshot::capture(&st.run, now, stage as u32));

@@ -53,6 +53,14 @@ pub trait Executor: Send + Sync + 'static {
         resume: Option<Vec<u8>>,
         sink: &mut dyn JobSink,
     ) -> Result<JobSummary, JobError>;
+
+    /// Everything about `job` that can be known without running it (the sample's size
+    /// distribution, the stages the executor would build, their stability ranges), checked
+    /// the way [`Executor::execute`] would: `disco check` calls it, so a job it accepts does
+    /// not fail on its settings later. The default accepts every job.
+    fn check(&self, _job: &JobSpec) -> Result<(), JobError> {
+        Ok(())
+    }
 }
 
 /// Where a running job sends its results. All methods are cheap except `checkpoint`
