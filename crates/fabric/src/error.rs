@@ -11,6 +11,9 @@ pub enum FabricError {
     /// A histogram needs at least one interval.
     #[error("the number of histogram bins must be at least 1")]
     ZeroBins,
+    /// A histogram is allocated per interval: a count beyond any use would exhaust memory.
+    #[error("{bins} histogram bins is more than {max} (it would need about {bytes} bytes)")]
+    TooManyBins { bins: usize, max: usize, bytes: usize },
     /// The sample area V divides every density; it must be a positive finite number.
     #[error("volume (sample area) must be positive and finite, got {0}")]
     BadVolume(f64),

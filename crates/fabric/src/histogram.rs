@@ -38,6 +38,14 @@ pub struct Histogram {
     pub bins: Vec<Bin>,
 }
 
+/// Most orientation intervals of a histogram: 2^20 intervals are 1.2 arc-seconds wide,
+/// finer than any sample resolves, and with the analysis's per-interval tables take about
+/// [`BYTES_PER_BIN`] × 2^20 ≈ 200 MB; more is refused before anything is allocated.
+pub const MAX_BINS: usize = 1 << 20;
+/// Bytes the analysis holds per interval (sums, the histogram's bin, the friction and
+/// force tables), for the refusal's estimate.
+pub const BYTES_PER_BIN: usize = 200;
+
 /// Index of the interval holding direction `theta` ∈ [0, 2π) among `bins` equal intervals.
 /// Interval g is [g·2π/N, (g+1)·2π/N); a θ that rounds up to N lands in the last one.
 pub fn bin_index(theta: f64, bins: usize) -> usize {
@@ -50,6 +58,9 @@ pub fn bin_index(theta: f64, bins: usize) -> usize {
 pub fn histogram(contacts: &[ContactVector], bins: usize) -> Result<Histogram, FabricError> {
     if bins == 0 {
         return Err(FabricError::ZeroBins);
+    }
+    if bins > MAX_BINS {
+        return Err(FabricError::TooManyBins { bins, max: MAX_BINS, bytes: bins.saturating_mul(BYTES_PER_BIN) });
     }
     let width = 2.0 * PI / bins as f64;
     let mut sums = vec![(0usize, 0.0, 0.0, 0.0); bins];
@@ -111,6 +122,7 @@ mod tests {
         assert!((h.bins[2].theta - 1.25 * PI).abs() < 1e-15);
         assert!((h.density(0) - 2.0 / (3.0 * PI / 2.0)).abs() < 1e-15);
         assert_eq!(histogram(&cs, 0), Err(FabricError::ZeroBins));
+        assert!(matches!(histogram(&cs, 100_000_000_000), Err(FabricError::TooManyBins { .. })));
     }
 
     #[test]

@@ -79,9 +79,10 @@ pub fn time_step_fraction(f: f64) -> Checked {
 /// `boost` (the relaxation's multiplier; 1 outside relaxation). The update (4.14) multiplies
 /// the velocity by (1 − αΔt/2)/(1 + αΔt/2) each cycle, and αΔt/2 = d·f·boost: at 1 or more
 /// that factor is ≤ 0, so every velocity stops or reverses in one step — not damping but
-/// noise. Measured (50 discs, pure shear to εt = 3%): every d from 0 to 20 ran (σn within
-/// 2–10%), but φ_max rose from 10° (d = 0.03) to 27° (d = 3) and 38° (d = 20): heavy damping
-/// makes the sample stronger, so results depend on it — the loading uses 0.03.
+/// noise. Measured (50 discs, pure shear to εt = 3%, f = 0.2): d from 0 to 4.9 held σn within
+/// 2–10%, but φ_max rose from 10° (d = 0.03, the loading's) through 23° (1) to 27° (3–4.9),
+/// and past the limit to 27.5° (6) and 38° (20): heavy damping, not friction, then sets the
+/// strength.
 pub fn global_damping(d: f64, f: f64, boost: f64) -> Checked {
     finite("damping", d)?;
     if d < 0.0 {
@@ -103,11 +104,11 @@ pub fn global_damping(d: f64, f: f64, boost: f64) -> Checked {
 }
 
 /// Largest contact damping ratio ζ = β/Δt_crit (the dashpot cn = β kn (4.7) of a contact of
-/// two critical discs, over critical damping 2√(k m_red)). Explicit dashpots on a single
-/// contact are stable up to ζ = (1 − f²)/(2f) (2.4 at f = 0.2), but a dense packing has
-/// higher frequencies: measured (50 discs, pure shear), ζ = 0.49 ran within bounds, at 0.98
-/// the servo lost σn (47% off), 1.5 and 2.4 stopped dynamic within 1.3% strain, 4.9 diverged.
-pub const MAX_CONTACT_DAMPING_RATIO: f64 = 0.5;
+/// two critical discs over critical damping 2√(k m_red); ω = 2/Δt_crit). Explicit dashpots
+/// on a single contact are stable up to ζ = (1 − f²)/(2f), 2.4 at f = 0.2. Measured (50 discs,
+/// pure shear): ζ = 0.12 and 1.19 ran within bounds; at 2.4 the servo lost σn (47% off),
+/// 3.6 and 6 stopped dynamic within 1.3% strain, 12 diverged.
+pub const MAX_CONTACT_DAMPING_RATIO: f64 = 1.0;
 
 /// Contact damping β (time units, cn = β kn (4.7)) on discs whose critical step is `dt_crit`.
 pub fn contact_damping(beta: f64, dt_crit: f64) -> Checked {
@@ -121,8 +122,8 @@ pub fn contact_damping(beta: f64, dt_crit: f64) -> Checked {
             "beta",
             format!(
                 "β = {beta:e} is {zeta:.3e} × critical contact damping (ζ = β/Δt_crit, Δt_crit = {dt_crit:.3e}): above \
-                 ζ = {MAX_CONTACT_DAMPING_RATIO} explicit dashpots disturb a dense packing (measured: at ζ = 0.98 the servo \
-                 lost σn, 1.5 stopped dynamic, 4.9 diverged); use β ≤ {:.3e} (ζ = 0.1 is β = {:.3e})",
+                 ζ = {MAX_CONTACT_DAMPING_RATIO} (critical damping) explicit dashpots disturb a dense packing (measured: at \
+                 ζ = 2.4 the servo lost σn, 3.6 stopped dynamic, 12 diverged); use β ≤ {:.3e} (ζ = 0.1 is β = {:.3e})",
                 MAX_CONTACT_DAMPING_RATIO * dt_crit,
                 0.1 * dt_crit
             ),
@@ -208,44 +209,53 @@ pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
     Ok(())
 }
 
-/// The range of |σn|/kn·r over which a sample can be prepared and sheared: the overlaps of
-/// the contacts are about 4|σn|/kn·r of a radius. Measured (50 discs, μ = 0.5): 5.3e-7 and
-/// below never compacted (the servo gain scales with |σn|, so it never closes the gaps: the
-/// sample stays gas-like, σ ≈ 0); 5.3e-6 and 5.3e-5 (the thesis) ran within bounds; at
-/// 1.6e-4 the sample sheared with φ_max = 3.2° (no friction mobilised), at 5.3e-4 the
-/// responsive boundary absorbed the shear (εt 0.4% after 20 million cycles), at 1.6e-3
-/// φ_max = 3.5° again; 5.3e-3 never reached its stress in compaction.
-pub const STRESS_OVER_STIFFNESS_RANGE: (f64, f64) = (3.0e-6, 1.0e-4);
+/// The range of |σn|/kn·r over which a sample can be sheared: the overlaps of the contacts
+/// are about 4|σn|/kn·r of a radius. Measured (50 discs, μ = 0.5): 5.3e-6 and 5.3e-5 (the
+/// thesis) ran within bounds; at 1.6e-4 the sample sheared with φ_max = 3.2° (no friction
+/// mobilised), at 5.3e-4 the responsive boundary absorbed the shear (εt 0.4% after 20 million
+/// cycles, both for σn = −2e7 and for kn·r = 3.75e9), and 5.3e-3 never reached its stress in
+/// compaction.
+pub const MAX_STRESS_OVER_STIFFNESS: f64 = 1.0e-4;
 
-/// Confining stress `sigma_n` (tension positive, so < 0) on discs of stiffness `kn_r`.
-pub fn confining_stress(sigma_n: f64, kn_r: f64) -> Checked {
+/// Smallest |σn|/kn·r × √(kn·r/ρ / 3.75e10) (the second factor at least 1) at which a sample
+/// compacts: the compaction's servo closes the gaps between discs at a strain per cycle ∝
+/// |σn|/kn·r, over cycle budgets that grow as √(kn·r/ρ) (`prep::sample::stiffness_scale`).
+/// Measured (50 discs): 5.3e-6 compacted both as σn = −2e5 on the thesis's discs and as
+/// σn = −2e6 on kn·r = 3.75e12; 1.7e-6 (kn·r = 3.75e13) ended 15% off its stress, 1.6e-6
+/// (σn = −6e4) 98% off, 5.3e-7 (σn = −2e4) carried no stress at all (gas-like).
+pub const MIN_COMPACTION_STRESS: f64 = 3.0e-6;
+
+/// Confining stress `sigma_n` (tension positive, so < 0) on discs of stiffness `kn_r` and
+/// density `density`.
+pub fn confining_stress(sigma_n: f64, kn_r: f64, density: f64) -> Checked {
     finite("sigma_n", sigma_n)?;
     if sigma_n >= 0.0 {
         return refuse("sigma_n", format!("must be < 0 (compression, tension-positive convention), found {sigma_n}"));
     }
     let r = sigma_n.abs() / kn_r;
-    let (lo, hi) = STRESS_OVER_STIFFNESS_RANGE;
-    if r < lo {
-        return refuse(
-            "sigma_n",
-            format!(
-                "|σn|/kn·r = {r:.2e} is below {lo:e}: the sample never compacts (measured at 5.3e-7: the servo, whose gain \
-                 scales with |σn|, never closed the gaps and the relaxed sample carried no stress); use |σn| ≥ {:.2e} for \
-                 kn·r = {kn_r:e}",
-                lo * kn_r
-            ),
-        );
-    }
+    let hi = MAX_STRESS_OVER_STIFFNESS;
     if r > hi {
         return refuse(
             "sigma_n",
             format!(
                 "|σn|/kn·r = {r:.2e} is above {hi:e}: contacts overlap by about {:.1}% of a radius and the responsive boundary \
                  no longer shears the sample (measured: φ_max = 3.2° at 1.6e-4 with μ = 0.5; εt 0.4% after 20 million cycles \
-                 at 5.3e-4); \
-                 use |σn| ≤ {:.2e} for kn·r = {kn_r:e}, or stiffer discs",
+                 at 5.3e-4); use |σn| ≤ {:.2e} for kn·r = {kn_r:e}, or stiffer discs",
                 400.0 * r,
                 hi * kn_r
+            ),
+        );
+    }
+    let scale = ((kn_r / density) / 3.75e10).sqrt().max(1.0);
+    let q = r * scale;
+    if q < MIN_COMPACTION_STRESS {
+        return refuse(
+            "sigma_n",
+            format!(
+                "|σn|/kn·r × √(kn·r/ρ / 3.75e10) = {q:.2e} is below {MIN_COMPACTION_STRESS:e}: the sample would not compact \
+                 (its servo closes the gaps at a strain per cycle ∝ |σn|/kn·r; measured: 1.7e-6 ended 15% off its stress, \
+                 5.3e-7 carried no stress at all); use |σn| ≥ {:.2e} for kn·r = {kn_r:e}",
+                MIN_COMPACTION_STRESS / scale * kn_r
             ),
         );
     }
@@ -444,7 +454,7 @@ mod tests {
         assert!(global_damping(0.03, 0.25, 10.0).is_ok());
         assert!(servo_gain(0.05 * 2e6 / 3.75e10, -2e6, 3.75e10).is_ok());
         assert!(loading_rate(5e-7, Some(0.05 * 2e6 / 3.75e10)).is_ok());
-        assert!(confining_stress(-2e6, 3.75e10).is_ok() && confining_stress(-2e6, 3.75e11).is_ok());
+        assert!(confining_stress(-2e6, 3.75e10, 1.0).is_ok() && confining_stress(-2e6, 3.75e12, 1.0).is_ok());
         assert!(k0(1.0).is_ok() && k0(1.5).is_ok());
         assert!(disc_count(1000).is_ok() && stiffness(3.75e10, 1.0).is_ok() && stiffness(3.75e11, 1.0).is_ok());
     }
@@ -459,7 +469,9 @@ mod tests {
         assert!(time_step_fraction(1.0).unwrap_err().reason.contains("critical step"));
         assert!(global_damping(6.0, 0.2, 1.0).unwrap_err().reason.contains("reverse"));
         assert!(loading_rate(1e-5, Some(2.7e-6)).unwrap_err().reason.contains("cannot hold"));
-        assert!(confining_stress(-2e8, 3.75e10).unwrap_err().reason.contains("overlap"));
+        assert!(confining_stress(-2e8, 3.75e10, 1.0).unwrap_err().reason.contains("overlap"));
+        assert!(confining_stress(-2e4, 3.75e10, 1.0).unwrap_err().reason.contains("compact"));
+        assert!(confining_stress(-2e6, 3.75e13, 1.0).is_err());
         assert!(disc_count(3).is_err() && disc_count(10_000_000).unwrap_err().reason.contains("GB"));
         assert!(stiffness(1e300, 1.0).is_err() && stiffness(f64::INFINITY, 1.0).is_err());
         assert!(friction(f64::NAN).is_err() && k0(f64::INFINITY).is_err());
