@@ -64,8 +64,9 @@ fn print(t: &Table, f: Format) {
 }
 
 /// `disco check CAMPAIGN.toml`: validate and list the jobs. Touches no database.
-pub fn check(path: &Path, format: Format) -> anyhow::Result<()> {
+pub fn check(path: &Path, format: Format, executor: &dyn Executor) -> anyhow::Result<()> {
     let c = Campaign::load(path, None)?;
+    c.check_with(executor)?;
     print(&c.check_table(), format);
     if format == Format::Table {
         eprintln!("campaign `{}`: {} job{}", c.name, c.jobs.len(), if c.jobs.len() == 1 { "" } else { "s" });
@@ -100,6 +101,7 @@ pub fn run(
 ) -> anyhow::Result<()> {
     // Parse first: nothing is written for an invalid file.
     let c = Campaign::load(path, fidelity_override.map(Into::into))?;
+    c.check_with(executor.as_ref())?;
     let rt = runtime()?;
     rt.block_on(async move {
         let store = Store::open(db).await?;
@@ -156,8 +158,9 @@ pub fn run(
 }
 
 /// `disco submit CAMPAIGN.toml --db DB`: queue the campaign's jobs (no duplicates).
-pub fn submit(path: &Path, db: &Path) -> anyhow::Result<()> {
+pub fn submit(path: &Path, db: &Path, executor: &dyn Executor) -> anyhow::Result<()> {
     let c = Campaign::load(path, None)?;
+    c.check_with(executor)?;
     runtime()?.block_on(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;

@@ -148,8 +148,16 @@ async fn submit_and_report(store: &Store, c: &Campaign, s: &SlurmSettings, auto:
 }
 
 /// Load the campaign and its settings; `None` when `--dry-run` printed the scripts instead.
-fn prepare(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>) -> anyhow::Result<Option<(Campaign, SlurmSettings)>> {
+fn prepare(
+    path: &Path,
+    db: &Path,
+    a: &SlurmArgs,
+    checkpoint_secs: Option<f64>,
+    executor: &dyn Executor,
+) -> anyhow::Result<Option<(Campaign, SlurmSettings)>> {
     let c = Campaign::load(path, None)?;
+    // The same validation as a local run: nothing reaches sbatch that a task would refuse.
+    c.check_with(executor)?;
     let s = settings(&c, a, checkpoint_secs)?;
     for w in s.warnings() {
         eprintln!("warning: {w}");
@@ -173,8 +181,8 @@ async fn open_and_queue(db: &Path, c: &Campaign, s: &SlurmSettings, retry_failed
 }
 
 /// `disco submit CAMPAIGN --db DB --backend slurm`.
-pub fn submit(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>) -> anyhow::Result<()> {
-    let Some((c, s)) = prepare(path, db, a, checkpoint_secs)? else { return Ok(()) };
+pub fn submit(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>, executor: &dyn Executor) -> anyhow::Result<()> {
+    let Some((c, s)) = prepare(path, db, a, checkpoint_secs, executor)? else { return Ok(()) };
     runtime()?.block_on(async {
         let store = open_and_queue(db, &c, &s, false).await?;
         let n = submit_and_report(&store, &c, &s, None).await?;
@@ -194,8 +202,15 @@ pub const MAX_SUBMITS: i64 = 3;
 
 /// `disco run CAMPAIGN --db DB --backend slurm`: submit, then follow until every job of the
 /// campaign is finished or stuck; SIGINT stops waiting (the tasks go on).
-pub fn run(path: &Path, db: &Path, a: &SlurmArgs, checkpoint_secs: Option<f64>, retry_failed: bool) -> anyhow::Result<()> {
-    let Some((c, s)) = prepare(path, db, a, checkpoint_secs)? else { return Ok(()) };
+pub fn run(
+    path: &Path,
+    db: &Path,
+    a: &SlurmArgs,
+    checkpoint_secs: Option<f64>,
+    retry_failed: bool,
+    executor: &dyn Executor,
+) -> anyhow::Result<()> {
+    let Some((c, s)) = prepare(path, db, a, checkpoint_secs, executor)? else { return Ok(()) };
     runtime()?.block_on(async {
         let store = open_and_queue(db, &c, &s, retry_failed).await?;
         let t0 = Instant::now();

@@ -296,7 +296,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             if fidelity.is_some() {
                 anyhow::bail!("--fidelity applies to local runs; for Slurm set `fidelity` in the campaign file");
             }
-            cmd_slurm::run(&campaign, &db, &slurm, checkpoint_secs, retry_failed)
+            cmd_slurm::run(&campaign, &db, &slurm, checkpoint_secs, retry_failed, &PhysicsExecutor)
         }
         Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed, slurm, .. } => {
             if slurm.is_set() {
@@ -315,15 +315,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Daemon { db, workers, checkpoint_secs } => {
             cmd_campaign::daemon(&db, workers, checkpoint_secs, Arc::new(PhysicsExecutor))
         }
-        Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
+        Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format, &PhysicsExecutor),
         Cmd::Submit { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, slurm } => {
-            cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs)
+            cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs, &PhysicsExecutor)
         }
         Cmd::Submit { campaign, db, checkpoint_secs, slurm, .. } => {
             if slurm.is_set() || checkpoint_secs.is_some() {
                 anyhow::bail!("--checkpoint-secs and the Slurm options need `--backend slurm` (a daemon takes its own --checkpoint-secs)");
             }
-            cmd_campaign::submit(&campaign, &db)
+            cmd_campaign::submit(&campaign, &db, &PhysicsExecutor)
         }
         Cmd::Worker { run_dir, job, checkpoint_secs, slurm_task } => {
             cmd_slurm::worker(&run_dir, &job, checkpoint_secs, slurm_task, Arc::new(PhysicsExecutor))

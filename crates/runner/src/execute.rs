@@ -25,10 +25,11 @@ use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
 use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
+use disco_dem::engine::stability::{self, Refusal};
 use disco_dem::{Domain, World};
 use disco_fabric::ContactVector;
 
-use crate::executor::{Executor, JobError, JobSink};
+use crate::executor::{CheckError, Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{Fidelity, JobSpec, StageSpec};
@@ -47,6 +48,11 @@ const LOADING_DAMPING: f64 = 0.03;
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
+/// Most extracts one job may store: the executor keeps them for the summary and in every
+/// checkpoint (~0.6 kB each).
+const MAX_EXTRACTS: u64 = 200_000;
+/// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
+const MAX_HISTOGRAM_ROWS: u64 = 20_000_000;
 
 /// What a fidelity level means.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -379,16 +385,73 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
 }
 
 impl Executor for PhysicsExecutor {
-    /// The sample's size distribution and material, and the stages on a world of the
-    /// sample's disc types at the job's time step: what [`Executor::execute`] validates
-    /// before it prepares anything.
-    fn check(&self, job: &JobSpec) -> Result<(), JobError> {
+    /// The job's settings against their stability ranges ([`stability`]) at the job's own
+    /// time step, with the conversions `execute` uses; then the sample and the stages on a
+    /// world of the sample's disc types, validated as `execute` validates them; and the
+    /// number of extracts the job can store. Nothing is prepared or run.
+    fn check(&self, job: &JobSpec) -> Result<(), CheckError> {
+        let at = |stage: Option<usize>, setting: &'static str| move |r: Refusal| CheckError { stage, setting: Some(setting), reason: r.reason };
+        let named = |r: Refusal| CheckError { stage: None, setting: Some(r.setting), reason: r.reason };
         if job.stages.is_empty() {
-            return Err(fatal("the job has no stages"));
+            return Err(CheckError::job("the job has no stages"));
         }
-        let spec = sample_spec(job)?;
-        let mut world = World::new(spec.types(job.material.mu), Domain::Open).map_err(fatal)?;
-        stages_for(job, &mut world).map(|_| ())
+        let m = &job.material;
+        let density = m.density.unwrap_or(DENSITY);
+        stability::stiffness(m.kn_r, density).map_err(named)?;
+        stability::friction(m.mu).map_err(named)?;
+        stability::confining_stress(job.sample.sigma_n, m.kn_r, density).map_err(named)?;
+        stability::k0(job.sample.k0).map_err(named)?;
+        let sizes = sizes_of(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let n: usize = sizes.iter().map(|s| s.1).sum();
+        let counted = if job.sample.discs.is_some() { "discs" } else { "sample" };
+        stability::disc_count(n).map_err(at(None, counted))?;
+        let (r_min, r_max) = sizes.iter().fold((f64::MAX, 0.0f64), |(a, b), s| (a.min(s.0), b.max(s.0)));
+        stability::radius_ratio(r_min, r_max).map_err(at(None, "radii"))?;
+        let spec = sample_spec(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
+        let (crit, _) = world.critical_time_step();
+        stability::contact_damping(m.beta.unwrap_or(0.0), crit).map_err(named)?;
+        let plan = FidelityPlan::of(job.fidelity);
+        stability::time_step_fraction(plan.frac).map_err(named)?;
+        stability::global_damping(LOADING_DAMPING, plan.frac, Relax::default().damping_factor).map_err(named)?;
+        let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;
+        let dt = world.params().dt;
+        let (mut extracts, bins) = (0u64, u64::from(job.extract.bins.max(1)));
+        for (k, st) in stages.iter().enumerate() {
+            let c = &st.control;
+            let gain = c.gain * dt;
+            if !c.servos.is_empty() {
+                let normal: Vec<f64> = c.servos.iter().filter(|s| s.component.is_normal()).map(|s| s.target.abs()).collect();
+                let sigma = if normal.is_empty() { job.sample.sigma_n.abs() } else { normal.iter().sum::<f64>() / normal.len() as f64 };
+                stability::servo_gain(gain, sigma, m.kn_r).map_err(at(Some(k), "gain"))?;
+            }
+            let r = c.rate;
+            let (key, rate) = [("e11", r[0][0]), ("e22", r[1][1]), ("e12", r[0][1])]
+                .into_iter()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .expect("three components");
+            let servo_gain = (!c.servos.is_empty()).then_some(gain);
+            stability::loading_rate(rate * dt, servo_gain).map_err(at(Some(k), key))?;
+            // The cycle cap bounds what a stage can store, whatever ends it.
+            let n = st.max_cycles / st.extract_every.max(1) + 1;
+            extracts = extracts.saturating_add(n);
+            if extracts > MAX_EXTRACTS || extracts.saturating_mul(bins) > MAX_HISTOGRAM_ROWS {
+                return Err(CheckError {
+                    stage: Some(k),
+                    setting: Some("extract_every"),
+                    reason: format!(
+                        "the job could store {extracts} extracts ({} histogram rows at {bins} bins) by stage `{}` (an extract every \
+                         {} cycles for up to {} cycles): more than {MAX_EXTRACTS} extracts or {MAX_HISTOGRAM_ROWS} rows; extract less \
+                         often, or give the stage a `max_cycles`",
+                        extracts.saturating_mul(bins),
+                        st.name,
+                        st.extract_every,
+                        st.max_cycles
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {

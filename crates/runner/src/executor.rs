@@ -56,10 +56,31 @@ pub trait Executor: Send + Sync + 'static {
 
     /// Everything about `job` that can be known without running it (the sample's size
     /// distribution, the stages the executor would build, their stability ranges), checked
-    /// the way [`Executor::execute`] would: `disco check` calls it, so a job it accepts does
-    /// not fail on its settings later. The default accepts every job.
-    fn check(&self, _job: &JobSpec) -> Result<(), JobError> {
+    /// the way [`Executor::execute`] would: `disco check` calls it (through
+    /// `Campaign::check_with`, which turns the error into `file:line:col`), so a job it
+    /// accepts does not fail on its settings later. The default accepts every job.
+    fn check(&self, _job: &JobSpec) -> Result<(), CheckError> {
         Ok(())
+    }
+}
+
+/// A job setting the executor refuses, named so the campaign can point at where it was
+/// written.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{reason}")]
+pub struct CheckError {
+    /// Index of the stage (in `JobSpec::stages`) the setting belongs to, if a stage's.
+    pub stage: Option<usize>,
+    /// The setting as a campaign names it (`beta`, `gain`, `e12`, `sigma_n`, `discs`, …), if
+    /// one is to blame.
+    pub setting: Option<&'static str>,
+    pub reason: String,
+}
+
+impl CheckError {
+    /// A refusal of the job as a whole.
+    pub fn job(reason: impl Into<String>) -> Self {
+        CheckError { stage: None, setting: None, reason: reason.into() }
     }
 }
 

@@ -43,7 +43,7 @@ pub mod worker;
 
 pub use campaign::{Campaign, CampaignError};
 pub use execute::PhysicsExecutor;
-pub use executor::{Executor, JobError, JobSink};
+pub use executor::{CheckError, Executor, JobError, JobSink};
 pub use results::{Extract, Histogram, JobSummary, StageEvent};
 pub use queue::JobStatus;
 pub use snapshot::Snapshot;

@@ -54,9 +54,11 @@ pub struct SampleSpec {
     /// A distribution name (`thesis-1000`, `gap-graded-500`, …), a radii CSV path as written in
     /// the campaign, or `inline` when `radii` is given.
     pub source: String,
-    /// `source` resolved against the campaign file's directory when it names a file.
+    /// `source` resolved against the campaign file's folder, absolute, when it names a file
+    /// (provenance: the file's contents are in `radii`).
     pub path: Option<PathBuf>,
-    /// Inline size distribution (`[sample] radii = [{ r = .., n = .. }, ..]`).
+    /// The size distribution, inline (`[sample] radii = [{ r = .., n = .. }, ..]`) or as read
+    /// from the file `source` when the campaign was loaded.
     pub radii: Option<Vec<RadiusClass>>,
     /// Number of discs, when overriding the distribution's own count.
     pub discs: Option<u32>,
@@ -66,6 +68,24 @@ pub struct SampleSpec {
     pub k0: f64,
     /// Seed of sample generation.
     pub seed: u64,
+}
+
+impl SampleSpec {
+    /// The sample as job ids and sample keys hash it: as stored, except that a sample read
+    /// from a file (`path` set, its radii inline) leaves out the file's name and path, so the
+    /// same radii in two files, or one file reached by two paths, are one sample, and an
+    /// edited file is another. Samples of a shipped distribution or inline radii hash as they
+    /// always did.
+    pub fn identity_value(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if self.path.is_some()
+            && let serde_json::Value::Object(m) = &mut v
+        {
+            m.remove("path");
+            m.insert("source".into(), "file".into());
+        }
+        v
+    }
 }
 
 /// Disc and contact properties.
@@ -219,12 +239,16 @@ impl JobSpec {
     /// and provenance, not physics). `test` is included: Table 5.1 has tests (1003, 1011) with
     /// the same parameters that are distinct runs. The campaign name is not included: the same
     /// job in two campaigns is one job, run once.
+    ///
+    /// A sample read from a radii CSV counts by its contents (the radii, stored inline), not
+    /// by the file's name or path ([`SampleSpec::identity_value`]).
     pub fn identity(&self) -> String {
         let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
         if let serde_json::Value::Object(m) = &mut v {
             m.remove("id");
             m.remove("remarks");
             m.remove("params");
+            m.insert("sample".into(), self.sample.identity_value());
         }
         crate::identity::hash_hex(&v, 12)
     }
@@ -238,7 +262,7 @@ impl JobSpec {
     /// not sample-to-sample scatter.
     pub fn sample_key(&self) -> String {
         let v = serde_json::json!({
-            "sample": self.sample,
+            "sample": self.sample.identity_value(),
             "kn_r": self.material.kn_r,
             "ks_over_kn": self.material.ks_over_kn,
             "density": self.material.density,

@@ -22,6 +22,11 @@ pub(super) struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// The 1-based line of byte `offset`.
+    pub(super) fn line(&self, offset: usize) -> usize {
+        line_col(self.src, offset).0
+    }
+
     pub(super) fn err(&self, span: Option<Span>, msg: impl Into<String>) -> CampaignError {
         let (line, col) = line_col(self.src, span.map(|s| s.start).unwrap_or(0));
         CampaignError::At { file: self.file.clone(), line, col, msg: msg.into() }

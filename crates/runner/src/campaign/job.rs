@@ -8,11 +8,21 @@ use toml::Value;
 use super::error::{CampaignError, Ctx, Span};
 use super::params::{Params, defaults, snapshots_of};
 use super::raw::RawFile;
-use super::stages::{flatten_stages, resolve_stage};
+use super::sample::{FileCache, check_named, is_file, read_file};
+use super::stages::{StageSites, flatten_stages, resolve_stage};
 use crate::spec::{ExtractSpec, Fidelity, JobSpec, MaterialSpec, RadiusClass, SampleSpec};
 
 fn toml_to_json(v: &Value) -> serde_json::Value {
     serde_json::to_value(v).unwrap_or(serde_json::Value::Null)
+}
+
+/// Where the values of one job were written: its row, every parameter (from the row or the
+/// defaults tables), and each of its stages.
+#[derive(Debug, Clone)]
+pub(super) struct JobSites {
+    pub row: Span,
+    pub params: BTreeMap<String, Span>,
+    pub stages: Vec<StageSites>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -24,8 +34,9 @@ pub(super) fn build_job(
     row_span: Span,
     radii: Option<&Vec<RadiusClass>>,
     base_dir: &Path,
+    files: &mut FileCache,
     fidelity_override: Option<Fidelity>,
-) -> Result<JobSpec, CampaignError> {
+) -> Result<(JobSpec, JobSites), CampaignError> {
     let mut p = base.clone();
     for (k, v) in over {
         p.insert(k.clone(), v.clone());
@@ -62,18 +73,18 @@ pub(super) fn build_job(
             ));
         }
     };
-    let path = if source.ends_with(".csv") || source.contains('/') {
-        let pb = base_dir.join(&source);
-        if !pb.is_file() {
-            let span = p.get("sample").map(|(_, s)| s.clone());
-            return Err(ctx.err(span, format!("sample file `{}` not found", pb.display())));
-        }
-        Some(pb)
+    let sample_span = p.get("sample").map(|(_, s)| s.clone());
+    let (path, radii) = if source == "inline" {
+        (None, radii.cloned())
+    } else if is_file(&source) {
+        let (path, r) = read_file(ctx, sample_span, &source, base_dir, files)?;
+        (Some(path), Some(r))
     } else {
-        None
+        check_named(ctx, sample_span, &source)?;
+        (None, None)
     };
     let sample = SampleSpec {
-        radii: if source == "inline" { radii.cloned() } else { None },
+        radii,
         source,
         path,
         discs: int("discs").map(|d| d as u32),
@@ -101,8 +112,11 @@ pub(super) fn build_job(
         .unwrap_or_default();
     let raw_stages = flatten_stages(ctx, &raw.load_paths, &lp, 0)?;
     let mut stages = Vec::new();
+    let mut stage_sites = Vec::new();
     for s in raw_stages {
-        stages.push(resolve_stage(ctx, s, &extract, sigma_n, k0)?);
+        let (st, sites) = resolve_stage(ctx, s, &extract, sigma_n, k0)?;
+        stages.push(st);
+        stage_sites.push(sites);
     }
     let params: BTreeMap<String, serde_json::Value> = over
         .iter()
@@ -124,5 +138,10 @@ pub(super) fn build_job(
         params,
     };
     spec.id = spec.identity();
-    Ok(spec)
+    let sites = JobSites {
+        row: row_span,
+        params: p.iter().map(|(k, (_, span))| (k.clone(), span.clone())).collect(),
+        stages: stage_sites,
+    };
+    Ok((spec, sites))
 }

@@ -9,6 +9,9 @@ use super::error::{CampaignError, Ctx, Span};
 use super::params::{Params, kind_of, put, unknown_param};
 use super::raw::{RawFile, RawMatrix};
 
+/// Most jobs one `[[matrix]]` (and one campaign) may expand to.
+pub(super) const MAX_JOBS: u64 = 100_000;
+
 /// One set of parameter assignments: a value of one axis (one key, or one zip group's keys).
 type Assignment = Vec<(String, Spanned<Value>)>;
 
@@ -17,13 +20,19 @@ type Assignment = Vec<(String, Spanned<Value>)>;
 pub(super) fn job_rows(ctx: &Ctx, raw: &RawFile) -> Result<Vec<(Params, Span)>, CampaignError> {
     let mut rows = Vec::new();
     for m in &raw.matrix {
-        for c in expand(ctx, m.get_ref())? {
+        for c in expand(ctx, m.get_ref(), m.span())? {
             rows.push((checked(ctx, &c)?, m.span()));
+        }
+        if rows.len() as u64 > MAX_JOBS {
+            return Err(ctx.err(Some(m.span()), format!("the campaign expands to {} jobs or more, more than {MAX_JOBS}", rows.len())));
         }
     }
     for j in &raw.job {
         let c: Assignment = j.get_ref().iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         rows.push((checked(ctx, &c)?, j.span()));
+    }
+    if rows.len() as u64 > MAX_JOBS {
+        return Err(ctx.err(None, format!("the campaign expands to {} jobs, more than {MAX_JOBS}", rows.len())));
     }
     Ok(rows)
 }
@@ -39,7 +48,7 @@ fn checked(ctx: &Ctx, c: &Assignment) -> Result<Params, CampaignError> {
 
 /// The jobs of one matrix: its axes (keys in alphabetical order, then zip groups as written)
 /// and their cartesian product, first axis outermost.
-fn expand(ctx: &Ctx, m: &RawMatrix) -> Result<Vec<Assignment>, CampaignError> {
+fn expand(ctx: &Ctx, m: &RawMatrix, span: Span) -> Result<Vec<Assignment>, CampaignError> {
     // Each axis: its list of assignment sets.
     let mut axes: Vec<Vec<Assignment>> = Vec::new();
     let mut seen = BTreeSet::new();
@@ -89,6 +98,16 @@ fn expand(ctx: &Ctx, m: &RawMatrix) -> Result<Vec<Assignment>, CampaignError> {
                 .map(|i| cols.iter().map(|(k, vs)| (k.clone(), vs[i].clone())).collect())
                 .collect(),
         );
+    }
+    // Counted before it is built: a few long lists multiply into more jobs than any
+    // machine holds.
+    let count = axes.iter().fold(1u64, |n, a| n.saturating_mul(a.len() as u64));
+    if count > MAX_JOBS {
+        let lens: Vec<String> = axes.iter().map(|a| a.len().to_string()).collect();
+        return Err(ctx.err(
+            Some(span),
+            format!("this matrix expands to {count} jobs ({}), more than {MAX_JOBS}", lens.join(" × ")),
+        ));
     }
     // Cartesian product, first axis outermost.
     let mut combos: Vec<Assignment> = vec![vec![]];

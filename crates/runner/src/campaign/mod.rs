@@ -9,14 +9,18 @@
 //! so an invalid file can never write anything. The syntax is documented in the crate README.
 //!
 //! Layout: `raw` (the serde layer), `params` (the parameter namespace, its checks and
-//! defaults), `matrix` (expansion into one row per job), `stages` (load paths), `job`
-//! (a row resolved into a [`JobSpec`]), `error` (located errors).
+//! defaults), `matrix` (expansion into one row per job), `stages` (load paths), `sample`
+//! (distribution names and radii CSVs), `job` (a row resolved into a [`JobSpec`]), `error`
+//! (located errors). What only the executor knows (time steps, the stability ranges of
+//! `disco_dem::engine::stability`) is checked by [`Campaign::check_with`], located the same
+//! way.
 
 mod error;
 mod job;
 mod matrix;
 mod params;
 mod raw;
+mod sample;
 mod stages;
 
 use std::collections::BTreeSet;
@@ -27,6 +31,7 @@ use error::Ctx;
 use params::{EXTRACT_KEYS, MATERIAL_KEYS, Params, SAMPLE_KEYS, defaults, defaults_table, parse_radii, put};
 use raw::RawFile;
 
+use crate::executor::Executor;
 use crate::spec::{Fidelity, JobSpec};
 use crate::table::Table;
 
@@ -45,6 +50,8 @@ pub struct Campaign {
     /// The `[slurm]` table (resources of the tasks, run directory), if any; not part of any
     /// job's identity.
     pub slurm: Option<crate::slurm::config::SlurmTable>,
+    /// Where each job's values were written (parallel to `jobs`).
+    sites: Vec<job::JobSites>,
 }
 
 impl Campaign {
@@ -61,7 +68,7 @@ impl Campaign {
     pub fn parse(src: &str, path: &Path, fidelity: Option<Fidelity>) -> Result<Campaign, CampaignError> {
         let ctx = Ctx { file: path.display().to_string(), src };
         let raw: RawFile = toml::from_str(src).map_err(|e| ctx.err(e.span(), e.message().trim()))?;
-        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let base_dir = sample::base_dir(path);
 
         // Defaults.
         let mut base = Params::new();
@@ -94,11 +101,15 @@ impl Campaign {
         let rows = matrix::job_rows(&ctx, &raw)?;
 
         let mut jobs = Vec::new();
+        let mut sites = Vec::new();
         let mut ids = BTreeSet::new();
+        let mut files = sample::FileCache::new();
         for (over, span) in rows {
-            let spec = job::build_job(&ctx, &raw, &base, &over, span, radii.as_ref(), &base_dir, fidelity)?;
+            let (spec, site) =
+                job::build_job(&ctx, &raw, &base, &over, span, radii.as_ref(), &base_dir, &mut files, fidelity)?;
             if ids.insert(spec.id.clone()) {
                 jobs.push(spec);
+                sites.push(site);
             }
         }
         Ok(Campaign {
@@ -108,7 +119,34 @@ impl Campaign {
             source: src.to_string(),
             jobs,
             slurm: raw.slurm,
+            sites,
         })
+    }
+
+    /// Every job checked by `executor` ([`Executor::check`]: what only running code knows,
+    /// such as the stability ranges at the job's time step), its refusal located at the value
+    /// that caused it: the stage key or the parameter (in the job's row or a defaults table),
+    /// else the job's row. `disco check`, `run` and `submit` call it after [`Campaign::load`].
+    pub fn check_with(&self, executor: &dyn Executor) -> Result<(), CampaignError> {
+        let ctx = Ctx { file: self.path.display().to_string(), src: &self.source };
+        for (job, site) in self.jobs.iter().zip(&self.sites) {
+            let Err(e) = executor.check(job) else { continue };
+            let param = |name: &str| site.params.get(name).cloned();
+            let span = match (e.stage, e.setting) {
+                (Some(k), Some(key)) => site.stages.get(k).and_then(|s| s.keys.get(key).cloned().or(Some(s.whole.clone()))),
+                (Some(k), None) => site.stages.get(k).map(|s| s.whole.clone()),
+                (None, Some(key)) => param(key).or_else(|| if key == "radii" { param("sample") } else { None }),
+                (None, None) => None,
+            };
+            let at_row = span.is_none();
+            let span = span.unwrap_or_else(|| site.row.clone());
+            let what = e.setting.map(|k| format!("`{k}`: ")).unwrap_or_default();
+            let stage = e.stage.and_then(|k| job.stages.get(k)).map(|s| format!(", stage `{}`", s.name)).unwrap_or_default();
+            let test = job.test.as_ref().map(|t| format!(" (test {t})")).unwrap_or_default();
+            let whose = if at_row { String::new() } else { format!(" [job {}{test}{stage}, row at line {}]", job.id, ctx.line(site.row.start)) };
+            return Err(ctx.err(Some(span), format!("{what}{}{whose}", e.reason)));
+        }
+        Ok(())
     }
 
     /// `disco check` rows: `job`, `test`, `load_path`, `mu`, `kn_r`, then every other

@@ -98,6 +98,22 @@ pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
 pub(super) const EXTRACT_KEYS: &[(&str, &str)] =
     &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins"), ("snapshots", "snapshots")];
 
+/// Upper bounds of sizes a file can ask for, checked where they are written (before anything
+/// is allocated), with the reason.
+const MAXIMA: &[(&str, f64, &str)] = &[
+    (
+        "bins",
+        3600.0,
+        "every extract stores one histogram row per bin (3600 is 0.1° wide; the thesis used 36)",
+    ),
+    ("discs", disco_dem::engine::stability::MAX_DISCS as f64, "see disco_dem::engine::stability::disc_count (memory and time)"),
+    (
+        "cycles_scale",
+        1000.0,
+        "it multiplies every cycle count of the job (√(kn·r/3.75e10) is the usual choice: 3.16 for 3.75e11)",
+    ),
+];
+
 pub(super) fn kind_of(name: &str) -> Option<Kind> {
     PARAMS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
 }
@@ -144,12 +160,14 @@ pub(super) fn check_param(name: &str, v: &Value) -> Result<Value, String> {
                 Value::Float(f) => *f,
                 _ => return Err(format!("`{name}` must be a number, found {}", v.type_str())),
             };
-            let ok = x.is_finite()
-                && match rule {
-                    Rule::Positive => x > 0.0,
-                    Rule::NonNegative => x >= 0.0,
-                    Rule::Negative => x < 0.0,
-                };
+            if !x.is_finite() {
+                return Err(format!("`{name}` must be a finite number, found {x}"));
+            }
+            let ok = match rule {
+                Rule::Positive => x > 0.0,
+                Rule::NonNegative => x >= 0.0,
+                Rule::Negative => x < 0.0,
+            };
             if ok {
                 Ok(Value::Float(x))
             } else {
@@ -200,9 +218,23 @@ pub(super) fn snapshots_of(v: &Value) -> Result<Snapshots, String> {
     }
 }
 
+/// [`check_param`], then the parameter's upper bound ([`MAXIMA`]).
+fn check_bounded(name: &str, v: &Value) -> Result<Value, String> {
+    let nv = check_param(name, v)?;
+    let x = match &nv {
+        Value::Integer(i) => *i as f64,
+        Value::Float(f) => *f,
+        _ => return Ok(nv),
+    };
+    match MAXIMA.iter().find(|(n, _, _)| *n == name) {
+        Some((_, max, why)) if x > *max => Err(format!("`{name}` must be ≤ {max}, found {x}: {why}")),
+        _ => Ok(nv),
+    }
+}
+
 pub(super) fn put(ctx: &Ctx, p: &mut Params, name: &str, v: &Spanned<Value>) -> Result<(), CampaignError> {
     let span = v.span();
-    let nv = check_param(name, v.get_ref()).map_err(|m| ctx.err(Some(span.clone()), m))?;
+    let nv = check_bounded(name, v.get_ref()).map_err(|m| ctx.err(Some(span.clone()), m))?;
     p.insert(name.to_string(), (nv, span));
     Ok(())
 }
@@ -261,6 +293,13 @@ pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusCla
     }
     if out.is_empty() {
         return Err(e("`radii` must not be empty".into()));
+    }
+    let total: u64 = out.iter().map(|c| u64::from(c.n)).sum();
+    if total > disco_dem::engine::stability::MAX_DISCS as u64 {
+        return Err(e(format!(
+            "`radii` add up to {total} discs, more than {}: see disco_dem::engine::stability::disc_count (memory and time)",
+            disco_dem::engine::stability::MAX_DISCS
+        )));
     }
     Ok(out)
 }

@@ -51,13 +51,13 @@ pub(super) struct RawLoadPath {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawStage {
     pub name: Option<String>,
-    pub strain_rate: Option<RawRate>,
+    pub strain_rate: Option<Spanned<RawRate>>,
     pub servo: Option<RawServo>,
     pub end: Option<Spanned<RawEnd>>,
     pub extract_every: Option<Spanned<u64>>,
-    pub relax: Option<bool>,
+    pub relax: Option<Spanned<bool>>,
     pub mu: Option<Spanned<f64>>,
-    pub stop_if_dynamic: Option<bool>,
+    pub stop_if_dynamic: Option<Spanned<bool>>,
     /// Splice the stages of another load path here (`times` times, default 1).
     #[serde(rename = "use")]
     pub use_path: Option<Spanned<String>>,
@@ -67,9 +67,9 @@ pub(super) struct RawStage {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRate {
-    pub e11: Option<f64>,
-    pub e22: Option<f64>,
-    pub e12: Option<f64>,
+    pub e11: Option<Spanned<f64>>,
+    pub e22: Option<Spanned<f64>>,
+    pub e12: Option<Spanned<f64>>,
 }
 
 #[derive(Deserialize)]
