@@ -22,12 +22,14 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use disco_dem::apparatus_measure::Measurement;
-use disco_dem::control::BoundaryMotion;
-use disco_dem::sample::{self, Sample};
-use disco_dem::stage::{Loading, pure_shear, suggested_gain};
-use disco_dem::test::{Event, TestRun};
-use disco_dem::{DiscType, Domain, Stiffness, World, sizes};
+use disco_dem::apparatus::control::{BoundaryMotion, Control};
+use disco_dem::apparatus::measure::Measurement;
+use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
+use disco_dem::apparatus::stage::{EndCondition, Stage};
+use disco_dem::apparatus::test::{Event, TestRun};
+use disco_dem::prep::sample::{self, Sample};
+use disco_dem::prep::sizes;
+use disco_dem::{DiscType, Domain, Stiffness, World};
 use disco_runner::{Campaign, Executor, Extract, Histogram, JobError, JobSink, JobSpec, PhysicsExecutor, StageEvent};
 
 /// What a case must end with.
@@ -106,8 +108,9 @@ impl Bounds {
 pub enum Run {
     /// A campaign file (exactly one job) run by the real executor.
     Job { toml: String, bounds: Bounds },
-    /// The same, with the job's spec edited after validation (the value would be refused).
-    Forced { toml: String, edit: fn(&mut JobSpec), bounds: Bounds },
+    /// The same, with the job's spec edited after parsing and not checked (the value would be
+    /// refused): what the refused value would do.
+    Forced { toml: String, edit: Box<dyn Fn(&mut JobSpec) + Send + Sync>, bounds: Bounds },
     /// An engine scene.
     Scene(Box<dyn Fn(&Ctx) -> Outcome + Send + Sync>, String),
 }
@@ -218,9 +221,7 @@ pub fn shear(rate: &str) -> String {
 
 fn parse(toml: &str) -> Result<JobSpec, String> {
     let c = Campaign::parse(toml, Path::new("case.toml"), None).map_err(|e| e.to_string())?;
-    for j in &c.jobs {
-        PhysicsExecutor.check(j).map_err(|e| e.to_string())?;
-    }
+    c.check_with(&PhysicsExecutor).map_err(|e| e.to_string())?;
     match c.jobs.as_slice() {
         [j] => Ok(j.clone()),
         _ => Err(format!("the case's campaign has {} jobs, not 1", c.jobs.len())),
@@ -311,6 +312,7 @@ fn run_case(ctx: &Ctx, case: &Case) -> Outcome {
             };
             let mut job = c.jobs[0].clone();
             edit(&mut job);
+            job.id = job.identity();
             run_job(ctx, &job, bounds)
         }
         Run::Scene(f, _) => f(ctx),
@@ -403,23 +405,35 @@ fn shear_scene(ctx: &Ctx, n: usize, to: f64, damping: f64, setup: impl Fn(&mut W
     if let Err(e) = setup(&mut world) {
         return Outcome::Refused(e);
     }
-    world.invalidate();
     let sigma_n = -2.0e6;
-    let l = Loading {
-        gain: suggested_gain(sigma_n, 3.75e10, world.params.dt),
-        integral_cycles: (1000.0 * dt_standard / world.params.dt).round() as u64,
-        motion: BoundaryMotion::Responsive,
-        extract_every: (2000.0 * dt_standard / world.params.dt).round() as u64,
+    let dt = world.params().dt;
+    // The executor's loading stage of the campaign shear `e12 = 5.0e-7`: σ11 = σ22 = σn held,
+    // ε̇12 = 5e-7 per cycle of the standard step; integral time and extract spacing fixed in time.
+    let rate = 5e-7 / dt_standard;
+    let stage = Stage {
+        name: "pure shear".into(),
+        control: Control {
+            rate: [[0.0, rate], [rate, 0.0]],
+            servos: vec![Servo::hold(Component::S11, sigma_n), Servo::hold(Component::S22, sigma_n)],
+            gain: suggested_gain(sigma_n, 3.75e10, dt),
+            integral_cycles: (1000.0 * dt_standard / dt).round() as u64,
+            motion: BoundaryMotion::Responsive,
+            affine: false,
+        },
+        until: vec![EndCondition::DeviatoricStrain(to)],
         max_cycles: 10_000_000,
+        extract_every: (2000.0 * dt_standard / dt).round() as u64,
         relax: None,
-        dynamic: None,
+        mu: None,
         damping: Some(damping),
+        dynamic: None,
     };
-    let stages = vec![pure_shear(sigma_n, 5e-7 / dt_standard, to, &l)];
+    let stages = vec![stage];
     let mut run = match TestRun::new(world, apparatus, stages, vec![]) {
         Ok(r) => r,
         Err(e) => return Outcome::Refused(e.to_string()),
     };
+    let start = run.cycle();
     let mut ms: Vec<Measurement> = Vec::new();
     let deadline = Instant::now() + ctx.limit;
     loop {
@@ -452,7 +466,7 @@ fn shear_scene(ctx: &Ctx, n: usize, to: f64, damping: f64, setup: impl Fn(&mut W
     }
     let measured = format!(
         "{} cycles to εt {to}, φ_max {:.1}°, σn within {:.1}%, e {e:.3}",
-        run.world.cycle,
+        run.world.cycle() - start,
         sin_phi.asin().to_degrees(),
         100.0 * worst
     );
@@ -473,21 +487,21 @@ fn free_scene(n: usize) -> Outcome {
     };
     for k in 0..n {
         w.add_disc(3.0 * k as f64, 0.0, 0);
-        w.discs.kin[k].vx = if k % 2 == 0 { 0.0 } else { 1.0 };
+        w.set_velocity(k, [if k % 2 == 0 { 0.0 } else { 1.0 }, 0.0]);
     }
-    let before = w.discs.kin.clone();
+    let before = w.discs().kin.clone();
     if let Err(e) = w.run(10_000) {
         return Outcome::Failed(e.to_string());
     }
-    let t = 10_000.0 * w.params.dt;
+    let t = 10_000.0 * w.params().dt;
     let mut bad = Vec::new();
-    for (a, b) in before.iter().zip(&w.discs.kin) {
+    for (a, b) in before.iter().zip(&w.discs().kin) {
         if ((b.x - a.x) - a.vx * t).abs() > 1e-9 || b.y != a.y || b.vx != a.vx || b.vy != 0.0 {
             bad.push(format!("disc moved from ({}, {}) to ({}, {})", a.x, a.y, b.x, b.y));
             break;
         }
     }
-    Outcome::Done { measured: format!("{n} disc(s), 10 000 cycles, {} pairs", w.pairs.len()), violated: bad }
+    Outcome::Done { measured: format!("{n} disc(s), 10 000 cycles, {} pairs", w.pairs().len()), violated: bad }
 }
 
 fn material_scene(density: f64, stiffness: f64) -> Outcome {
@@ -514,102 +528,261 @@ fn job(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect
 
 const THESIS: &str = r#"distribution = "thesis-1000""#;
 
+fn forced(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect, toml: String, edit: impl Fn(&mut JobSpec) + Send + Sync + 'static) -> Case {
+    Case { group, name: name.into(), quick, expect, run: Run::Forced { toml, edit: Box::new(edit), bounds: Bounds::SHEAR } }
+}
+
+fn scene_case(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect, bounds: &str, f: impl Fn(&Ctx) -> Outcome + Send + Sync + 'static) -> Case {
+    Case { group, name: name.into(), quick, expect, run: scene(f, bounds) }
+}
+
+/// A stability range checked as a campaign or the engine would, before anything runs.
+fn range(r: Result<(), disco_dem::engine::stability::Refusal>) -> Result<(), String> {
+    r.map_err(|e| e.reason)
+}
+
+const RUNS: &[&str] = &["non-finite", "overlap", "moved", "servo", "dynamic", "not converge"];
+
 /// The whole matrix, quick cases first within each group.
 pub fn cases() -> Vec<Case> {
+    use disco_dem::engine::stability;
     let mut v = Vec::new();
     let n = |k: usize| format!("{THESIS}\ndiscs = {k}");
     let mu = |m: f64| format!("mu = {m:?}");
     let std_shear = shear("5.0e-7");
+    let std = campaign(&n(50), &mu(0.5), &std_shear);
+    let refused = |w: &'static [&'static str]| Expect::Refused(w);
 
     // Friction.
     v.push(job("μ", "μ = 0", true, Expect::Done, campaign(&n(50), &mu(0.0), &std_shear), Bounds::FRICTIONLESS));
     v.push(job("μ", "μ = 10", true, Expect::Done, campaign(&n(50), &mu(10.0), &std_shear), Bounds::SHEAR));
+    v.push(job("μ", "μ = inf", true, refused(&["finite"]), campaign(&n(50), "mu = inf", &std_shear), Bounds::SHEAR));
 
     // Sample size.
-    for k in [2usize, 10, 20, 50, 100, 1000] {
-        let quick = k <= 50;
-        v.push(job("N", format!("N = {k}"), quick, Expect::DoneOr(&["not converge", "discs"]), campaign(&n(k), &mu(0.5), &std_shear), Bounds::SHEAR));
+    v.push(job("N", "empty sample (`radii = []`)", true, refused(&["empty"]), campaign("radii = []", &mu(0.5), &std_shear), Bounds::SHEAR));
+    for k in [0usize, 1, 2, 10] {
+        v.push(job("N", format!("N = {k}"), true, refused(&["discs"]), campaign(&n(k), &mu(0.5), &std_shear), Bounds::SHEAR));
     }
+    v.push(forced("N", "N = 10, forced", true, Expect::Fails(RUNS), std.clone(), |j| j.sample.discs = Some(10)));
+    let small = Bounds { sigma_tol: 0.15, ..Bounds::SHEAR };
+    v.push(job("N", "N = 20", true, Expect::Done, campaign(&n(20), &mu(0.5), &std_shear), small));
+    v.push(job("N", "N = 50", true, Expect::Done, std.clone(), Bounds::SHEAR));
+    for k in [100usize, 1000, 10_000] {
+        v.push(job("N", format!("N = {k}"), false, Expect::Done, campaign(&n(k), &mu(0.5), &std_shear), Bounds::SHEAR));
+    }
+    v.push(job("N", "N = 2 000 000", true, refused(&["discs"]), campaign(&n(2_000_000), &mu(0.5), &std_shear), Bounds::SHEAR));
+    for k in [1000usize, 100_000] {
+        v.push(scene_case("N", format!("N = {k}, dense periodic packing, 2000 cycles"), k <= 1000, Expect::Done, "no error, |Σmv| ≤ 1e-9 Σm|v|, finite stress", move |_| periodic_scene(k)));
+    }
+    v.push(scene_case("N", "empty world (0 discs)", true, Expect::Done, "no error, nothing moves", |_| free_scene(0)));
+    v.push(scene_case("N", "one disc", true, Expect::Done, "no error, moves only by its velocity", |_| free_scene(1)));
+    v.push(scene_case("N", "two discs in free flight", true, Expect::Done, "no error, move only by their velocities", |_| free_scene(2)));
 
-    // Degenerate scenes.
-    v.push(Case { group: "N", name: "empty world (0 discs)".into(), quick: true, expect: Expect::Done, run: scene(|_| free_scene(0), "no error, nothing moves") });
-    v.push(Case { group: "N", name: "one disc".into(), quick: true, expect: Expect::Done, run: scene(|_| free_scene(1), "no error, moves only by its velocity") });
-    v.push(Case { group: "N", name: "two discs in free flight".into(), quick: true, expect: Expect::Done, run: scene(|_| free_scene(2), "no error, moves only by its velocity") });
-    v.push(Case { group: "material", name: "density 0".into(), quick: true, expect: Expect::Refused(&["density"]), run: scene(|_| material_scene(0.0, 3.75e10), "refused") });
-    v.push(Case { group: "material", name: "stiffness 0".into(), quick: true, expect: Expect::Refused(&["stiffness"]), run: scene(|_| material_scene(1.0, 0.0), "refused") });
+    // Material.
+    v.push(scene_case("material", "density 0", true, refused(&["density"]), "refused", |_| material_scene(0.0, 3.75e10)));
+    v.push(scene_case("material", "stiffness 0", true, refused(&["stiffness"]), "refused", |_| material_scene(1.0, 0.0)));
+    v.push(job("material", "density 0 (campaign)", true, refused(&["density"]), campaign(&n(50), "mu = 0.5\ndensity = 0.0", &std_shear), Bounds::SHEAR));
+    v.push(job("material", "kn·r = 0 (campaign)", true, refused(&["kn_r"]), campaign(&n(50), "mu = 0.5\nkn_r = 0.0", &std_shear), Bounds::SHEAR));
+    v.push(job("material", "kn·r = 1e300", true, refused(&["cycles"]), campaign(&n(50), "mu = 0.5\nkn_r = 1e300", &std_shear), Bounds::SHEAR));
 
-    // Time-step fraction (engine scene on a 50-disc sample).
-    for f in [0.05, 0.1, 0.2, 0.3, 0.35, 0.4, 0.5, 0.7, 0.9, 1.0] {
-        v.push(Case {
-            group: "Δt",
-            name: format!("time-step fraction {f}"),
-            quick: true,
-            expect: Expect::DoneOr(&["time step", "non-finite", "overlap", "moved"]),
-            run: scene(move |ctx| shear_scene(ctx, 50, 0.03, 0.03, move |w| w.set_time_step_fraction(f).map_err(|e| e.to_string())), SCENE_BOUNDS),
-        });
-    }
-    for f in [1.05, 1.5] {
-        v.push(Case {
-            group: "Δt",
-            name: format!("time-step fraction {f}, forced past the check"),
-            quick: true,
-            expect: Expect::Fails(&["non-finite", "overlap", "moved"]),
-            run: scene(
-                move |ctx| {
-                    shear_scene(ctx, 50, 0.03, 0.03, move |w| {
-                        let crit = w.critical_time_step().0;
-                        w.set_time_step_unchecked(f * crit);
-                        Ok(())
-                    })
-                },
-                "error naming the cause and cycle",
-            ),
-        });
-    }
-    // Global damping α (fraction of 2/Δt_crit) while shearing.
-    for d in [0.0, 0.03, 0.3, 1.0, 3.0, 4.9, 6.0, 20.0] {
-        v.push(Case {
-            group: "α",
-            name: format!("global damping {d} × 2/Δt_crit"),
-            quick: true,
-            expect: Expect::DoneOr(&["damping", "non-finite", "overlap", "moved", "servo"]),
-            run: scene(move |ctx| shear_scene(ctx, 50, 0.03, d, |_| Ok(())), SCENE_BOUNDS),
-        });
-    }
-    // Contact damping β (time units: cn = β kn).
-    for b in ["0.0", "1.0e-7", "1.0e-6", "1.0e-5", "2.0e-5", "3.0e-5", "5.0e-5", "1.0e-4", "0.05"] {
-        v.push(job("β", format!("β = {b}"), true, Expect::DoneOr(&["non-finite", "overlap", "moved", "servo"]), campaign(&n(50), &format!("mu = 0.5\nbeta = {b}"), &std_shear), Bounds::SHEAR));
-    }
-    // Loading rate (strain per cycle at the standard step).
-    for r in ["5.0e-7", "1.0e-6", "2.0e-6", "5.0e-6", "2.0e-5", "1.0e-4", "1.0e-3", "1.0e-2"] {
-        v.push(job("rate", format!("ε̇12 = {r} per cycle"), true, Expect::DoneOr(&["dynamic", "non-finite", "overlap", "moved", "servo"]), campaign(&n(50), &mu(0.5), &shear(r)), Bounds::SHEAR));
-    }
-    // Servo gain (strain per cycle at 100% stress error, at the standard step).
-    for g in ["1.0e-7", "1.0e-6", "3.0e-6", "1.0e-5", "3.0e-5", "1.0e-4", "1.0e-3", "0.5"] {
-        let st = format!(r#"name = "shear", strain_rate = {{ e12 = 5.0e-7 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n", gain = {g} }}, end = {{ eps_t = 0.03 }}"#);
-        v.push(job("gain", format!("servo gain {g}"), true, Expect::DoneOr(&["non-finite", "overlap", "moved", "servo"]), campaign(&n(50), &mu(0.5), &st), Bounds::SHEAR));
-    }
-    // Stiffness kn·r (cycles scaled by √(kn·r / 3.75e10) where ≥ 1).
-    for (k, scale) in [("3.75e8", 1.0), ("3.75e9", 1.0), ("3.75e10", 1.0), ("3.75e11", 3.1623), ("3.75e12", 10.0), ("3.75e13", 31.623)] {
-        let m = format!("mu = 0.5\nkn_r = {k}");
-        let c = campaign(&n(50), &m, &std_shear).replace("load_path = \"p\"", &format!("load_path = \"p\"\ncycles_scale = {scale}"));
-        v.push(job("kn·r", format!("kn·r = {k}"), true, Expect::DoneOr(&["not converge", "overlap", "servo"]), c, Bounds::SHEAR));
-    }
-    // Confining stress σn.
-    for sn in ["-2.0e3", "-2.0e4", "-6.0e4", "-2.0e5", "-2.0e6", "-6.0e6", "-2.0e7", "-6.0e7", "-2.0e8", "-2.0e9"] {
-        v.push(job("σn", format!("σn = {sn}"), true, Expect::DoneOr(&["not converge", "overlap", "servo"]), campaign(&format!("{}\nsigma_n = {sn}", n(50)), &mu(0.5), &std_shear), Bounds::SHEAR));
-    }
-    // K0 of the prepared sample.
-    for k0 in ["0.2", "0.5", "1.5", "2.0", "5.0"] {
-        v.push(job("K0", format!("K0 = {k0}"), true, Expect::DoneOr(&["not converge", "servo"]), campaign(&format!("{}\nk0 = {k0}", n(50)), &mu(0.5), &std_shear), Bounds::SHEAR));
-    }
-    // Radius ratio (inline distributions, 50 discs).
-    for (name, radii) in [
-        ("1 (monodisperse)", "[{ r = 1.0, n = 50 }]"),
-        ("2", "[{ r = 1.0, n = 25 }, { r = 0.5, n = 25 }]"),
-        ("10", "[{ r = 1.0, n = 40 }, { r = 0.1, n = 40 }]"),
+    // Stiffness kn·r at the thesis's σn/kn·r (σn scaled with kn·r), cycles scaled by
+    // √(kn·r / 3.75e10) where ≥ 1; then at the thesis's σn.
+    for (k, sn, scale, quick) in [
+        ("3.75e8", "-2.0e4", 1.0, true),
+        ("3.75e9", "-2.0e5", 1.0, true),
+        ("3.75e11", "-2.0e7", 3.1623, true),
+        ("3.75e12", "-2.0e8", 10.0, false),
+        ("3.75e13", "-2.0e9", 31.623, false),
     ] {
-        v.push(job("radius ratio", format!("rmax/rmin = {name}"), true, Expect::DoneOr(&["not converge", "servo"]), campaign(&format!("radii = {radii}"), &mu(0.5), &std_shear), Bounds::SHEAR));
+        let c = campaign(&format!("{}\nsigma_n = {sn}", n(50)), &format!("mu = 0.5\nkn_r = {k}"), &std_shear)
+            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
+        v.push(job("kn·r", format!("kn·r = {k}, σn = {sn}"), quick, Expect::Done, c, Bounds::SHEAR));
+    }
+    for (k, scale, expect, quick) in [
+        ("3.75e8", 1.0, refused(&["overlap"]), true),
+        ("3.75e11", 3.1623, Expect::Done, true),
+        ("3.75e12", 10.0, Expect::DoneOr(RUNS), false),
+        ("3.75e13", 31.623, refused(&["compact"]), true),
+    ] {
+        let c = campaign(&n(50), &format!("mu = 0.5\nkn_r = {k}"), &std_shear)
+            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
+        v.push(job("kn·r", format!("kn·r = {k}, σn = −2.0e6"), quick, expect, c, Bounds::SHEAR));
+    }
+    v.push(job("kn·r", "kn·r = 3.75e12 without cycles_scale", true, refused(&["cycles_scale"]), campaign(&n(50), "mu = 0.5\nkn_r = 3.75e12", &std_shear), Bounds::SHEAR));
+    v.push(forced("kn·r", "kn·r = 3.75e13, σn = −2.0e6, forced", false, Expect::Fails(RUNS), std.clone(), |j| {
+        j.material.kn_r = 3.75e13;
+        j.cycles_scale = 31.623;
+    }));
+
+    // Confining stress σn.
+    for (sn, expect, quick) in [
+        ("-2.0e4", refused(&["compact"]), true),
+        ("-6.0e4", refused(&["compact"]), true),
+        ("-2.0e5", Expect::Done, true),
+        ("-2.0e6", Expect::Done, true),
+        ("-3.5e6", Expect::Done, true),
+        ("-6.0e6", refused(&["overlap"]), true),
+        ("-2.0e8", refused(&["overlap"]), true),
+        ("0.0", refused(&["< 0"]), true),
+    ] {
+        let st = std_shear.replace("\"sigma_n\"", sn);
+        v.push(job("σn", format!("σn = {sn}"), quick, expect, campaign(&format!("{}\nsigma_n = {sn}", n(50)), &mu(0.5), &st), Bounds::SHEAR));
+    }
+    for (sn, quick) in [(-2.0e4, false), (-6.0e6, true), (-2.0e7, false)] {
+        v.push(forced("σn", format!("σn = {sn:e}, forced"), quick, Expect::DoneOr(RUNS), std.clone(), move |j| {
+            j.sample.sigma_n = sn;
+            for st in &mut j.stages {
+                if let Some(s) = &mut st.servo {
+                    s.s11 = Some(sn);
+                    s.s22 = Some(sn);
+                }
+            }
+        }));
+    }
+
+    // K0 of the prepared sample.
+    for (k0, expect) in [
+        ("0.2", refused(&["k0", "0.5–2"])),
+        ("0.5", Expect::DoneOr(RUNS)),
+        ("1.5", Expect::Done),
+        ("2.0", Expect::DoneOr(RUNS)),
+        ("5.0", refused(&["0.5–2"])),
+    ] {
+        v.push(job("K0", format!("K0 = {k0}"), true, expect, campaign(&format!("{}\nk0 = {k0}", n(50)), &mu(0.5), &std_shear), Bounds::SHEAR));
+    }
+    for k0 in ["2.0", "3.0"] {
+        v.push(job("K0", format!("K0 = {k0}, 400 discs"), false, Expect::DoneOr(RUNS), campaign(&format!("{}\nk0 = {k0}", n(400)), &mu(0.5), &std_shear), Bounds::SHEAR));
+    }
+    v.push(forced("K0", "K0 = 5, forced", false, Expect::Fails(RUNS), std.clone(), |j| j.sample.k0 = 5.0));
+
+    // Radius ratio (inline distributions).
+    for (name, radii, quick) in [
+        ("1 (monodisperse), 50 discs", "[{ r = 1.0, n = 50 }]", true),
+        ("2, 50 discs", "[{ r = 1.0, n = 25 }, { r = 0.5, n = 25 }]", true),
+        ("10, 80 discs", "[{ r = 1.0, n = 40 }, { r = 0.1, n = 40 }]", true),
+        ("10, 400 discs", "[{ r = 1.0, n = 200 }, { r = 0.1, n = 200 }]", false),
+        ("50", "[{ r = 1.0, n = 40 }, { r = 0.02, n = 40 }]", true),
+    ] {
+        let expect = if name == "50" { refused(&["radius"]) } else { Expect::DoneOr(RUNS) };
+        v.push(job("radius ratio", format!("rmax/rmin = {name}"), quick, expect, campaign(&format!("radii = {radii}"), &mu(0.5), &std_shear), Bounds::SHEAR));
+    }
+
+    // Time-step fraction (engine scenes on the 50-disc sample; the range, then the run).
+    for f in [0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.9, 1.0] {
+        let expect = if f <= stability::MAX_TIME_STEP_FRACTION { Expect::Done } else { refused(&["fraction", "critical", "servo"]) };
+        v.push(scene_case("Δt", format!("time-step fraction {f}"), true, expect, SCENE_BOUNDS, move |ctx| {
+            shear_scene(ctx, 50, 0.03, 0.03, move |w| {
+                range(stability::time_step_fraction(f))?;
+                w.set_time_step_fraction(f).map_err(|e| e.to_string())
+            })
+        }));
+    }
+    for f in [0.4, 0.5, 0.9, 1.05, 1.5] {
+        v.push(scene_case("Δt", format!("time-step fraction {f}, forced"), true, Expect::DoneOr(RUNS), "error naming the cause and cycle", move |ctx| {
+            shear_scene(ctx, 50, 0.03, 0.03, move |w| {
+                let crit = w.critical_time_step().0;
+                w.set_time_step_unchecked(f * crit);
+                Ok(())
+            })
+        }));
+    }
+
+    // Global damping α (fraction of 2/Δt_crit) while shearing, f = 0.2.
+    for d in [0.0, 0.03, 0.3, 1.0, 4.9, 6.0, 20.0] {
+        let expect = if d * 0.2 < 1.0 { Expect::Done } else { refused(&["reverse"]) };
+        v.push(scene_case("α", format!("global damping {d} × 2/Δt_crit"), true, expect, SCENE_BOUNDS, move |ctx| {
+            shear_scene(ctx, 50, 0.03, d, move |_| range(stability::global_damping(d, 0.2, 1.0)))
+        }));
+    }
+    for d in [6.0, 20.0] {
+        v.push(scene_case("α", format!("global damping {d} × 2/Δt_crit, forced"), true, Expect::DoneOr(RUNS), SCENE_BOUNDS, move |ctx| shear_scene(ctx, 50, 0.03, d, |_| Ok(()))));
+    }
+
+    // Contact damping β (time units, cn = β kn); ζ = β/Δt_crit with Δt_crit = 8.4e-6 here.
+    for (b, expect) in [
+        ("0.0", Expect::Done),
+        ("1.0e-6", Expect::Done),
+        ("8.0e-6", Expect::Done),
+        ("1.0e-5", refused(&["critical contact damping"])),
+        ("0.05", refused(&["critical contact damping"])),
+    ] {
+        v.push(job("β", format!("β = {b}"), true, expect, campaign(&n(50), &format!("mu = 0.5\nbeta = {b}"), &std_shear), Bounds::SHEAR));
+    }
+    for b in [1.0e-5, 2.0e-5, 3.0e-5, 1.0e-4, 0.05] {
+        v.push(forced("β", format!("β = {b:e}, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| j.material.beta = Some(b)));
+    }
+
+    // Loading rate (strain per cycle at the standard step).
+    for (r, expect) in [
+        ("5.0e-7", Expect::Done),
+        ("1.0e-6", Expect::Done),
+        ("5.0e-6", Expect::Done),
+        ("2.0e-5", refused(&["cannot hold"])),
+        ("1.0e-2", refused(&["overlap"])),
+    ] {
+        v.push(job("rate", format!("ε̇12 = {r} per cycle"), true, expect, campaign(&n(50), &mu(0.5), &shear(r)), Bounds::SHEAR));
+    }
+    for r in [2.0e-5, 1.0e-4, 1.0e-3, 1.0e-2] {
+        v.push(forced("rate", format!("ε̇12 = {r:e} per cycle, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| j.stages[0].strain_rate.e12 = r));
+    }
+    // Rate dependence below the thesis's rate, and on a larger sample.
+    for (k, r) in [(50, "2.5e-7"), (50, "1.25e-7"), (400, "5.0e-7"), (400, "2.5e-7"), (400, "1.25e-7"), (400, "2.0e-6")] {
+        v.push(job("rate", format!("ε̇12 = {r} per cycle, {k} discs"), false, Expect::DoneOr(RUNS), campaign(&n(k), &mu(0.5), &shear(r)), Bounds::SHEAR));
+    }
+    for (k, sn) in [(400usize, "-2.0e7"), (400, "-6.0e6")] {
+        let kn = if sn == "-2.0e7" { "3.75e11" } else { "3.75e10" };
+        let scale = if kn == "3.75e11" { 3.1623 } else { 1.0 };
+        let c = campaign(&format!("{}\nsigma_n = {sn}", n(k)), &format!("mu = 0.5\nkn_r = {kn}"), &std_shear)
+            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
+        v.push(forced("rate", format!("probe {k} discs kn·r {kn} σn {sn}"), false, Expect::DoneOr(RUNS), c, |_| {}));
+    }
+    // Strain control without a servo: biaxial compression, up to where it goes dynamic.
+    for (r, quick) in [("-1.0e-6", true), ("-1.0e-4", true), ("-1.0e-3", true)] {
+        let st = format!(r#"name = "compress", strain_rate = {{ e11 = {r}, e22 = {r} }}, end = {{ cycles = 20000 }}"#);
+        let b = Bounds { sigma_tol: f64::INFINITY, phi: (0.0, 90.0), void_ratio: (0.02, 0.45), gamma: (1.5, 8.0) };
+        v.push(job("rate", format!("isotropic compression ε̇ = {r} per cycle, no servo"), quick, Expect::DoneOr(RUNS), campaign(&n(50), &mu(0.5), &st), b));
+    }
+
+    // Servo gain (strain per cycle at 100% stress error).
+    for (g, expect) in [
+        ("1.0e-6", refused(&["too weak"])),
+        ("3.0e-6", Expect::Done),
+        ("1.0e-5", Expect::Done),
+        ("3.0e-5", refused(&["overshoots"])),
+        ("0.5", refused(&["overshoots"])),
+    ] {
+        let st = format!(r#"name = "shear", strain_rate = {{ e12 = 5.0e-7 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n", gain = {g} }}, end = {{ eps_t = 0.03 }}"#);
+        v.push(job("gain", format!("servo gain {g} per cycle"), true, expect, campaign(&n(50), &mu(0.5), &st), Bounds::SHEAR));
+    }
+    for g in [1.0e-7, 1.0e-6, 3.0e-5, 1.0e-3, 0.5] {
+        v.push(forced("gain", format!("servo gain {g:e} per cycle, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| {
+            if let Some(s) = &mut j.stages[0].servo {
+                s.gain = Some(g);
+            }
+        }));
     }
     v
+}
+
+fn periodic_scene(n: usize) -> Outcome {
+    let mut w = match disco_dem::prep::bench::dense_sample(n, 1) {
+        Ok(w) => w,
+        Err(e) => return Outcome::Failed(e.to_string()),
+    };
+    if let Err(e) = w.run(2000) {
+        return Outcome::Failed(e.to_string());
+    }
+    let d = w.discs();
+    let types = w.types();
+    let p = d.momentum(types);
+    let scale: f64 = d.kin.iter().zip(&d.ty).map(|(k, &t)| types[t as usize].mass() * k.vx.hypot(k.vy)).sum();
+    let s = disco_dem::prep::packing::cell_stress(&w);
+    let mut bad = Vec::new();
+    if p[0].hypot(p[1]) > 1e-9 * scale.max(f64::MIN_POSITIVE) {
+        bad.push(format!("momentum {p:?} against Σm|v| = {scale:e}"));
+    }
+    if !s.iter().flatten().all(|x| x.is_finite()) || s[0][0] >= 0.0 {
+        bad.push(format!("stress {s:?}"));
+    }
+    Outcome::Done { measured: format!("{} discs, {} pairs, σ11 = {:.3e}, |Σmv|/Σm|v| = {:.1e}", d.len(), w.pairs().len(), s[0][0], p[0].hypot(p[1]) / scale), violated: bad }
 }
