@@ -197,10 +197,11 @@ fn sigterm_stops_the_daemon_cleanly_and_a_new_daemon_finishes_the_job() {
 #[test]
 fn a_job_that_blows_up_fails_with_its_error_and_the_others_finish() {
     let dir = tempfile::tempdir().unwrap();
-    // A load path sheared at an absurd rate (10% strain per cycle) must fail numerically.
-    let blow = r#"[load_paths.violent]
-stages = [{ name = "violent", strain_rate = { e12 = 0.05 }, servo = { s11 = "sigma_n", s22 = "sigma_n" }, end = { eps_t = 0.5 }, stop_if_dynamic = false }]"#;
-    let c = campaign(dir.path(), "blowup", "0.5", blow, "[[job]]\ntest = \"violent\"\nload_path = \"violent\"\nmu = 0.5");
+    // Settings that would blow up numerically are refused by `check` (the stability ranges);
+    // what is left to fail at run time is what no check can know, such as a sample that does
+    // not hold its stress: radii 1 and 0.1 (measured to end 40% off its stress).
+    std::fs::write(dir.path().join("ratio10.csv"), "radius,count\n1.0,40\n0.1,40\n").unwrap();
+    let c = campaign(dir.path(), "blowup", "0.5", "", "[[job]]\ntest = \"fails\"\nload_path = \"shear\"\nsample = \"ratio10.csv\"\nmu = 0.5");
     let db = dir.path().join("f.sqlite");
     let out = disco(&["run", s(&c), "--db", s(&db), "--workers", "2"]);
     assert!(!out.status.success(), "a failed job makes `disco run` exit non-zero");

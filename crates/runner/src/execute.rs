@@ -48,11 +48,12 @@ const LOADING_DAMPING: f64 = 0.03;
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
-/// Most extracts one job may store: the executor keeps them for the summary and in every
-/// checkpoint (~0.6 kB each).
-const MAX_EXTRACTS: u64 = 200_000;
+/// Most extracts one job may store, counted up to each stage's cycle cap: the executor keeps
+/// them for the summary and in every checkpoint (~0.7 kB each in memory, ~0.4 kB in a
+/// checkpoint), so a million is 0.7 GB.
+const MAX_EXTRACTS: u64 = 1_000_000;
 /// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
-const MAX_HISTOGRAM_ROWS: u64 = 20_000_000;
+const MAX_HISTOGRAM_ROWS: u64 = 50_000_000;
 
 /// What a fidelity level means.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -432,21 +433,25 @@ impl Executor for PhysicsExecutor {
                 .expect("three components");
             let servo_gain = (!c.servos.is_empty()).then_some(gain);
             stability::loading_rate(rate * dt, servo_gain).map_err(at(Some(k), key))?;
-            // The cycle cap bounds what a stage can store, whatever ends it.
-            let n = st.max_cycles / st.extract_every.max(1) + 1;
-            extracts = extracts.saturating_add(n);
+            if !c.servos.is_empty() {
+                stability::boundary_response(job.sample.sigma_n, m.kn_r, plan.frac, rate * dt, n).map_err(at(Some(k), key))?;
+            }
+            // Its cycle cap (or a cycle count that ends it) bounds what a stage can store,
+            // whatever else ends it.
+            let longest = st.until.iter().filter_map(|u| if let EndCondition::Cycles(n) = u { Some(*n) } else { None }).fold(st.max_cycles, u64::min);
+            let stored = longest / st.extract_every.max(1) + 1;
+            extracts = extracts.saturating_add(stored);
             if extracts > MAX_EXTRACTS || extracts.saturating_mul(bins) > MAX_HISTOGRAM_ROWS {
                 return Err(CheckError {
                     stage: Some(k),
                     setting: Some("extract_every"),
                     reason: format!(
                         "the job could store {extracts} extracts ({} histogram rows at {bins} bins) by stage `{}` (an extract every \
-                         {} cycles for up to {} cycles): more than {MAX_EXTRACTS} extracts or {MAX_HISTOGRAM_ROWS} rows; extract less \
-                         often, or give the stage a `max_cycles`",
+                         {} cycles for up to {longest} cycles): more than {MAX_EXTRACTS} extracts or {MAX_HISTOGRAM_ROWS} rows; extract \
+                         less often, or give the stage a `max_cycles`",
                         extracts.saturating_mul(bins),
                         st.name,
-                        st.extract_every,
-                        st.max_cycles
+                        st.extract_every
                     ),
                 });
             }

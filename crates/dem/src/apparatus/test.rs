@@ -20,7 +20,7 @@ use thiserror::Error;
 use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
 use crate::apparatus::control::{ActiveControl, Apparatus};
 use crate::engine::health::DemError;
-use crate::engine::stability::ServoWatch;
+use crate::engine::stability::{MIN_COORDINATION, ServoWatch};
 use crate::apparatus::stage::{DynamicRule, EndCondition, OnDynamic, Stage};
 use crate::engine::world::World;
 
@@ -32,6 +32,13 @@ pub enum TestError {
         "cycle {cycle}, stage {stage}: the sample became dynamic (out-of-balance ratio {ratio:.3e} above {limit:.3e} at {extracts} extracts in a row)"
     )]
     Dynamic { cycle: u64, stage: usize, ratio: f64, limit: f64, extracts: u32 },
+    /// A loading stage's extract found fewer than [`MIN_COORDINATION`] loaded contacts per
+    /// disc: the sample is no longer a packing, so its stresses mean nothing.
+    #[error(
+        "cycle {cycle}, stage {stage}: the sample lost its contact network: {gamma:.2} loaded contacts per disc (a packing \
+         has at least {MIN_COORDINATION}); the loading or the servo tore it apart"
+    )]
+    NetworkLost { cycle: u64, stage: usize, gamma: f64 },
     /// See [`ServoWatch`].
     #[error(
         "cycle {cycle}, stage {stage}: the servo cannot hold its target: {component:?} = {measured:.4e} against {target:.4e} \
@@ -378,6 +385,9 @@ impl TestRun {
     /// overrides any other end; compaction), and end the stage if one is met.
     fn extract(&mut self, mut end: Option<EndReason>) -> Result<(), TestError> {
         let m = self.measure_now();
+        if self.servo_watch.watched() && m.packing.gamma < MIN_COORDINATION {
+            return Err(TestError::NetworkLost { cycle: self.world.cycle, stage: self.stage, gamma: m.packing.gamma });
+        }
         let st = &self.stages[self.stage];
         let ratio = m.balance.ratio;
         self.dynamic_run = if ratio > self.dynamic.ratio { self.dynamic_run + 1 } else { 0 };

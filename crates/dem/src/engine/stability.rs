@@ -209,13 +209,11 @@ pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
     Ok(())
 }
 
-/// The range of |σn|/kn·r over which a sample can be sheared: the overlaps of the contacts
-/// are about 4|σn|/kn·r of a radius. Measured (50 discs, μ = 0.5): 5.3e-6 and 5.3e-5 (the
-/// thesis) ran within bounds; at 1.6e-4 the sample sheared with φ_max = 3.2° (no friction
-/// mobilised), at 5.3e-4 the responsive boundary absorbed the shear (εt 0.4% after 20 million
-/// cycles, both for σn = −2e7 and for kn·r = 3.75e9), and 5.3e-3 never reached its stress in
-/// compaction.
-pub const MAX_STRESS_OVER_STIFFNESS: f64 = 1.0e-4;
+/// Largest |σn|/kn·r: the contacts overlap by about 4|σn|/kn·r of a radius. Measured (50
+/// discs): at 5.3e-3 (2% overlaps) the constant-rate compaction never reached its stress;
+/// 1.6e-3 compacted. (How far the responsive boundary then shears the sample is
+/// [`boundary_response`]'s rule.)
+pub const MAX_STRESS_OVER_STIFFNESS: f64 = 2.0e-3;
 
 /// Smallest |σn|/kn·r × √(kn·r/ρ / 3.75e10) (the second factor at least 1) at which a sample
 /// compacts: the compaction's servo closes the gaps between discs at a strain per cycle ∝
@@ -238,9 +236,8 @@ pub fn confining_stress(sigma_n: f64, kn_r: f64, density: f64) -> Checked {
         return refuse(
             "sigma_n",
             format!(
-                "|σn|/kn·r = {r:.2e} is above {hi:e}: contacts overlap by about {:.1}% of a radius and the responsive boundary \
-                 no longer shears the sample (measured: φ_max = 3.2° at 1.6e-4 with μ = 0.5; εt 0.4% after 20 million cycles \
-                 at 5.3e-4); use |σn| ≤ {:.2e} for kn·r = {kn_r:e}, or stiffer discs",
+                "|σn|/kn·r = {r:.2e} is above {hi:e}: contacts would overlap by about {:.1}% of a radius and the compaction \
+                 does not reach its stress (measured at 5.3e-3); use |σn| ≤ {:.2e} for kn·r = {kn_r:e}, or stiffer discs",
                 400.0 * r,
                 hi * kn_r
             ),
@@ -256,6 +253,45 @@ pub fn confining_stress(sigma_n: f64, kn_r: f64, density: f64) -> Checked {
                  (its servo closes the gaps at a strain per cycle ∝ |σn|/kn·r; measured: 1.7e-6 ended 15% off its stress, \
                  5.3e-7 carried no stress at all); use |σn| ≥ {:.2e} for kn·r = {kn_r:e}",
                 MIN_COMPACTION_STRESS / scale * kn_r
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest boundary response q = (|σn|/kn·r) · 4f² / |ε̇| / √N of a stage that prescribes the
+/// strain rate ε̇ (per cycle, at time-step fraction f) on N discs while it holds σn. DISC's
+/// responsive boundary discs respond to their own contact forces each cycle, yielding by
+/// about F Δt²/m ≈ 4f² δ (δ ≈ 4|σn|/kn·r of a radius, the overlap) while the rate moves them
+/// by ε̇ R (R ∝ √N radii): when the yield outruns the imposed motion, the boundary absorbs
+/// the shear instead of passing it to the sample. Measured (pure shear, μ = 0.5; the thesis's
+/// settings give q = 2.4 at 50 discs, 0.85 at 400): q = 4.2 (50 discs) left σn 12% off,
+/// 4.8 gave φ_max = 10° against 17°, 7.2 gave 3.2°, 7.6 reached εt = 0.7% in 20 million
+/// cycles; at 400 discs q = 2.6–3.4 sheared normally (φ_max 21–25°).
+///
+/// The same mechanism makes φ_max depend on the rate below this limit — at 400 discs,
+/// ε̇12 = 2e-6, 5e-7, 2.5e-7, 1.25e-7 per cycle gave φ_max(εt ≤ 3%) = 31.4°, 27.9°, 24.8°,
+/// 21.4° (q = 0.2–3.4): there is no quasi-static plateau in that range. Not a refusal: a
+/// result to report with its rate.
+pub const MAX_BOUNDARY_RESPONSE: f64 = 4.0;
+
+/// The boundary response of a loading stage (see [`MAX_BOUNDARY_RESPONSE`]): σn on discs of
+/// stiffness `kn_r`, time-step fraction `f`, largest prescribed rate `rate` per cycle, `n`
+/// discs.
+pub fn boundary_response(sigma_n: f64, kn_r: f64, f: f64, rate: f64, n: usize) -> Checked {
+    if rate == 0.0 || n == 0 {
+        return Ok(());
+    }
+    let q = (sigma_n.abs() / kn_r) * 4.0 * f * f / rate.abs() / (n as f64).sqrt();
+    if q > MAX_BOUNDARY_RESPONSE {
+        let fastest = (sigma_n.abs() / kn_r) * 4.0 * f * f / MAX_BOUNDARY_RESPONSE / (n as f64).sqrt();
+        return refuse(
+            "strain_rate",
+            format!(
+                "the responsive boundary would absorb this shear: its discs yield by about {q:.1} × what the rate {rate:e} per \
+                 cycle moves them (q = (|σn|/kn·r)·4f²/ε̇/√N, at most {MAX_BOUNDARY_RESPONSE}; measured with 50 discs: q = 4.8 \
+                 gave φ_max = 10° against 17°, 7.6 barely strained the sample); use a rate ≥ {fastest:.2e} per cycle at this \
+                 step, more discs, or a smaller |σn|/kn·r"
             ),
         );
     }
@@ -350,7 +386,7 @@ pub fn stiffness(kn_r: f64, density: f64) -> Checked {
         return refuse(
             "kn_r",
             format!(
-                "kn·r/ρ = {:.3e} is {ratio:.2e} × the thesis's 3.75e10: every stage would need {:.0} × the cycles (the \
+                "kn·r/ρ = {:.3e} is {ratio:.2e} × the thesis's 3.75e10: every stage would need {:.2e} × the cycles (the \
                  critical step (4.15) shrinks as 1/√k); the limit is {MAX_STIFFNESS_RATIO:e} × (100 × the cycles)",
                 kn_r / density,
                 ratio.sqrt()
@@ -368,7 +404,7 @@ pub const MAX_RADIUS_RATIO: f64 = 20.0;
 /// The radii of a size distribution.
 pub fn radius_ratio(r_min: f64, r_max: f64) -> Checked {
     let ratio = r_max / r_min;
-    if !(ratio <= MAX_RADIUS_RATIO) {
+    if ratio.is_nan() || ratio > MAX_RADIUS_RATIO {
         return refuse(
             "radii",
             format!(
@@ -380,6 +416,12 @@ pub fn radius_ratio(r_min: f64, r_max: f64) -> Checked {
     }
     Ok(())
 }
+
+/// Fewest loaded contacts per (non-boundary) disc, γ, at an extract of a loading stage: below
+/// it most discs carry no load and the sample is no longer a packing (a rigid frictional disc
+/// packing has γ ≥ 3; the prepared samples have 2.5–4 by DISC's count, and sheared ones kept
+/// 2.0–3.6 in the extremes matrix; an overshooting servo left 0.35).
+pub const MIN_COORDINATION: f64 = 1.0;
 
 /// "Servo unable to hold its target", judged at the apparatus's control updates of a stage
 /// that holds stresses while it prescribes a strain rate (shear at constant σn, biaxial
@@ -417,6 +459,11 @@ impl ServoWatch {
     /// A watch for a servo that holds its target from the start.
     pub fn holding() -> Self {
         ServoWatch { watched: true, captured: true, off_since: None }
+    }
+
+    /// Whether this stage is watched (it loads while it holds stresses).
+    pub fn watched(&self) -> bool {
+        self.watched
     }
 
     /// The first cycle of the current excursion beyond [`ServoWatch::LOST`], if the servo is
@@ -470,6 +517,8 @@ mod tests {
         assert!(global_damping(6.0, 0.2, 1.0).unwrap_err().reason.contains("reverse"));
         assert!(loading_rate(1e-5, Some(2.7e-6)).unwrap_err().reason.contains("cannot hold"));
         assert!(confining_stress(-2e8, 3.75e10, 1.0).unwrap_err().reason.contains("overlap"));
+        assert!(boundary_response(-2e6, 3.75e10, 0.2, 5e-7, 50).is_ok() && boundary_response(-2e6, 3.75e10, 0.2, 5e-7, 400).is_ok());
+        assert!(boundary_response(-6e6, 3.75e10, 0.2, 5e-7, 50).unwrap_err().reason.contains("absorb"));
         assert!(confining_stress(-2e4, 3.75e10, 1.0).unwrap_err().reason.contains("compact"));
         assert!(confining_stress(-2e6, 3.75e13, 1.0).is_err());
         assert!(disc_count(3).is_err() && disc_count(10_000_000).unwrap_err().reason.contains("GB"));

@@ -43,6 +43,9 @@ pub enum Expect {
     Fails(&'static [&'static str]),
     /// Either completes within bounds or stops with an error naming one of these causes.
     DoneOr(&'static [&'static str]),
+    /// A value forced past its range: whatever it does is the refusal's evidence, but never
+    /// a panic, a hang or a non-finite number.
+    Evidence,
 }
 
 /// What a case ended with.
@@ -329,6 +332,7 @@ fn expected_text(case: &Case) -> String {
         Expect::Refused(w) => format!("refused ({})", w.join(" / ")),
         Expect::Fails(w) => format!("error ({})", w.join(" / ")),
         Expect::DoneOr(w) => format!("done ({bounds}) or error ({})", w.join(" / ")),
+        Expect::Evidence => "forced past its range: anything but a panic, a hang or NaN".into(),
     }
 }
 
@@ -339,6 +343,8 @@ fn acceptable(expect: Expect, o: &Outcome) -> bool {
         (Expect::Done | Expect::DoneOr(_), Outcome::Done { violated, .. }) => violated.is_empty(),
         (Expect::Refused(w), Outcome::Refused(m)) => has(m, w),
         (Expect::Fails(w) | Expect::DoneOr(w), Outcome::Failed(m) | Outcome::Stopped(m)) => has(m, w) && names_cycle(m),
+        (Expect::Evidence, Outcome::Done { violated, .. }) => !violated.iter().any(|v| v.contains("not finite")),
+        (Expect::Evidence, Outcome::Failed(m) | Outcome::Stopped(m)) => names_cycle(m),
         _ => false,
     }
 }
@@ -528,8 +534,8 @@ fn job(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect
 
 const THESIS: &str = r#"distribution = "thesis-1000""#;
 
-fn forced(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect, toml: String, edit: impl Fn(&mut JobSpec) + Send + Sync + 'static) -> Case {
-    Case { group, name: name.into(), quick, expect, run: Run::Forced { toml, edit: Box::new(edit), bounds: Bounds::SHEAR } }
+fn forced(group: &'static str, name: impl Into<String>, quick: bool, toml: String, edit: impl Fn(&mut JobSpec) + Send + Sync + 'static) -> Case {
+    Case { group, name: name.into(), quick, expect: Expect::Evidence, run: Run::Forced { toml, edit: Box::new(edit), bounds: Bounds::SHEAR } }
 }
 
 fn scene_case(group: &'static str, name: impl Into<String>, quick: bool, expect: Expect, bounds: &str, f: impl Fn(&Ctx) -> Outcome + Send + Sync + 'static) -> Case {
@@ -563,7 +569,7 @@ pub fn cases() -> Vec<Case> {
     for k in [0usize, 1, 2, 10] {
         v.push(job("N", format!("N = {k}"), true, refused(&["discs"]), campaign(&n(k), &mu(0.5), &std_shear), Bounds::SHEAR));
     }
-    v.push(forced("N", "N = 10, forced", true, Expect::Fails(RUNS), std.clone(), |j| j.sample.discs = Some(10)));
+    v.push(forced("N", "N = 10, forced", true, std.clone(), |j| j.sample.discs = Some(10)));
     let small = Bounds { sigma_tol: 0.15, ..Bounds::SHEAR };
     v.push(job("N", "N = 20", true, Expect::Done, campaign(&n(20), &mu(0.5), &std_shear), small));
     v.push(job("N", "N = 50", true, Expect::Done, std.clone(), Bounds::SHEAR));
@@ -585,31 +591,36 @@ pub fn cases() -> Vec<Case> {
     v.push(job("material", "kn·r = 0 (campaign)", true, refused(&["kn_r"]), campaign(&n(50), "mu = 0.5\nkn_r = 0.0", &std_shear), Bounds::SHEAR));
     v.push(job("material", "kn·r = 1e300", true, refused(&["cycles"]), campaign(&n(50), "mu = 0.5\nkn_r = 1e300", &std_shear), Bounds::SHEAR));
 
-    // Stiffness kn·r at the thesis's σn/kn·r (σn scaled with kn·r), cycles scaled by
-    // √(kn·r / 3.75e10) where ≥ 1; then at the thesis's σn.
-    for (k, sn, scale, quick) in [
-        ("3.75e8", "-2.0e4", 1.0, true),
-        ("3.75e9", "-2.0e5", 1.0, true),
-        ("3.75e11", "-2.0e7", 3.1623, true),
-        ("3.75e12", "-2.0e8", 10.0, false),
-        ("3.75e13", "-2.0e9", 31.623, false),
+    // Stiffness kn·r: at the thesis's σn (cycles scaled by √(kn·r / 3.75e10) where ≥ 1), and at
+    // the thesis's σn/kn·r (σn scaled with kn·r).
+    let stiff = |k: &str, sn: &str, scale: f64, discs: usize| {
+        campaign(&format!("{}\nsigma_n = {sn}", n(discs)), &format!("mu = 0.5\nkn_r = {k}"), &std_shear.replace("\"sigma_n\"", sn))
+            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"))
+    };
+    for (k, sn, scale, expect, quick) in [
+        ("3.75e8", "-2.0e6", 1.0, refused(&["overlap"]), true),
+        ("3.75e8", "-2.0e4", 1.0, Expect::Done, true),
+        ("3.75e9", "-2.0e5", 1.0, Expect::Done, true),
+        ("3.75e11", "-2.0e6", 3.1623, Expect::Done, true),
+        ("3.75e11", "-2.0e7", 3.1623, refused(&["absorb"]), true),
+        ("3.75e12", "-2.0e6", 10.0, Expect::Done, false),
+        ("3.75e13", "-2.0e6", 31.623, refused(&["compact"]), true),
+        ("3.75e13", "-2.0e9", 31.623, refused(&["absorb"]), true),
     ] {
-        let c = campaign(&format!("{}\nsigma_n = {sn}", n(50)), &format!("mu = 0.5\nkn_r = {k}"), &std_shear)
-            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
-        v.push(job("kn·r", format!("kn·r = {k}, σn = {sn}"), quick, Expect::Done, c, Bounds::SHEAR));
+        v.push(job("kn·r", format!("kn·r = {k}, σn = {sn}"), quick, expect, stiff(k, sn, scale, 50), Bounds::SHEAR));
     }
-    for (k, scale, expect, quick) in [
-        ("3.75e8", 1.0, refused(&["overlap"]), true),
-        ("3.75e11", 3.1623, Expect::Done, true),
-        ("3.75e12", 10.0, Expect::DoneOr(RUNS), false),
-        ("3.75e13", 31.623, refused(&["compact"]), true),
-    ] {
-        let c = campaign(&n(50), &format!("mu = 0.5\nkn_r = {k}"), &std_shear)
-            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
-        v.push(job("kn·r", format!("kn·r = {k}, σn = −2.0e6"), quick, expect, c, Bounds::SHEAR));
-    }
+    v.push(job("kn·r", "kn·r = 3.75e11, σn = −2.0e7, 400 discs", false, Expect::Done, stiff("3.75e11", "-2.0e7", 3.1623, 400), Bounds::SHEAR));
     v.push(job("kn·r", "kn·r = 3.75e12 without cycles_scale", true, refused(&["cycles_scale"]), campaign(&n(50), "mu = 0.5\nkn_r = 3.75e12", &std_shear), Bounds::SHEAR));
-    v.push(forced("kn·r", "kn·r = 3.75e13, σn = −2.0e6, forced", false, Expect::Fails(RUNS), std.clone(), |j| {
+    v.push(forced("kn·r", "kn·r = 3.75e11, σn = −2.0e7, forced", false, stiff("3.75e11", "-2.0e6", 3.1623, 50), |j| {
+        j.sample.sigma_n = -2.0e7;
+        for st in &mut j.stages {
+            if let Some(s) = &mut st.servo {
+                s.s11 = Some(-2.0e7);
+                s.s22 = Some(-2.0e7);
+            }
+        }
+    }));
+    v.push(forced("kn·r", "kn·r = 3.75e13, σn = −2.0e6, forced", false, stiff("3.75e11", "-2.0e6", 3.1623, 50), |j| {
         j.material.kn_r = 3.75e13;
         j.cycles_scale = 31.623;
     }));
@@ -620,16 +631,16 @@ pub fn cases() -> Vec<Case> {
         ("-6.0e4", refused(&["compact"]), true),
         ("-2.0e5", Expect::Done, true),
         ("-2.0e6", Expect::Done, true),
-        ("-3.5e6", Expect::Done, true),
-        ("-6.0e6", refused(&["overlap"]), true),
+        ("-3.5e6", refused(&["absorb"]), true),
+        ("-6.0e6", refused(&["absorb"]), true),
         ("-2.0e8", refused(&["overlap"]), true),
         ("0.0", refused(&["< 0"]), true),
     ] {
         let st = std_shear.replace("\"sigma_n\"", sn);
         v.push(job("σn", format!("σn = {sn}"), quick, expect, campaign(&format!("{}\nsigma_n = {sn}", n(50)), &mu(0.5), &st), Bounds::SHEAR));
     }
-    for (sn, quick) in [(-2.0e4, false), (-6.0e6, true), (-2.0e7, false)] {
-        v.push(forced("σn", format!("σn = {sn:e}, forced"), quick, Expect::DoneOr(RUNS), std.clone(), move |j| {
+    for (sn, quick) in [(-2.0e4, false), (-3.5e6, true), (-6.0e6, true), (-2.0e7, false), (-2.0e8, true)] {
+        v.push(forced("σn", format!("σn = {sn:e}, forced"), quick, std.clone(), move |j| {
             j.sample.sigma_n = sn;
             for st in &mut j.stages {
                 if let Some(s) = &mut st.servo {
@@ -653,7 +664,7 @@ pub fn cases() -> Vec<Case> {
     for k0 in ["2.0", "3.0"] {
         v.push(job("K0", format!("K0 = {k0}, 400 discs"), false, Expect::DoneOr(RUNS), campaign(&format!("{}\nk0 = {k0}", n(400)), &mu(0.5), &std_shear), Bounds::SHEAR));
     }
-    v.push(forced("K0", "K0 = 5, forced", false, Expect::Fails(RUNS), std.clone(), |j| j.sample.k0 = 5.0));
+    v.push(forced("K0", "K0 = 5, forced", false, std.clone(), |j| j.sample.k0 = 5.0));
 
     // Radius ratio (inline distributions).
     for (name, radii, quick) in [
@@ -678,7 +689,7 @@ pub fn cases() -> Vec<Case> {
         }));
     }
     for f in [0.4, 0.5, 0.9, 1.05, 1.5] {
-        v.push(scene_case("Δt", format!("time-step fraction {f}, forced"), true, Expect::DoneOr(RUNS), "error naming the cause and cycle", move |ctx| {
+        v.push(scene_case("Δt", format!("time-step fraction {f}, forced"), true, Expect::Evidence, "", move |ctx| {
             shear_scene(ctx, 50, 0.03, 0.03, move |w| {
                 let crit = w.critical_time_step().0;
                 w.set_time_step_unchecked(f * crit);
@@ -695,7 +706,7 @@ pub fn cases() -> Vec<Case> {
         }));
     }
     for d in [6.0, 20.0] {
-        v.push(scene_case("α", format!("global damping {d} × 2/Δt_crit, forced"), true, Expect::DoneOr(RUNS), SCENE_BOUNDS, move |ctx| shear_scene(ctx, 50, 0.03, d, |_| Ok(()))));
+        v.push(scene_case("α", format!("global damping {d} × 2/Δt_crit, forced"), true, Expect::Evidence, "", move |ctx| shear_scene(ctx, 50, 0.03, d, |_| Ok(()))));
     }
 
     // Contact damping β (time units, cn = β kn); ζ = β/Δt_crit with Δt_crit = 8.4e-6 here.
@@ -709,7 +720,7 @@ pub fn cases() -> Vec<Case> {
         v.push(job("β", format!("β = {b}"), true, expect, campaign(&n(50), &format!("mu = 0.5\nbeta = {b}"), &std_shear), Bounds::SHEAR));
     }
     for b in [1.0e-5, 2.0e-5, 3.0e-5, 1.0e-4, 0.05] {
-        v.push(forced("β", format!("β = {b:e}, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| j.material.beta = Some(b)));
+        v.push(forced("β", format!("β = {b:e}, forced"), true, std.clone(), move |j| j.material.beta = Some(b)));
     }
 
     // Loading rate (strain per cycle at the standard step).
@@ -723,21 +734,15 @@ pub fn cases() -> Vec<Case> {
         v.push(job("rate", format!("ε̇12 = {r} per cycle"), true, expect, campaign(&n(50), &mu(0.5), &shear(r)), Bounds::SHEAR));
     }
     for r in [2.0e-5, 1.0e-4, 1.0e-3, 1.0e-2] {
-        v.push(forced("rate", format!("ε̇12 = {r:e} per cycle, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| j.stages[0].strain_rate.e12 = r));
+        v.push(forced("rate", format!("ε̇12 = {r:e} per cycle, forced"), true, std.clone(), move |j| j.stages[0].strain_rate.e12 = r));
     }
     // Rate dependence below the thesis's rate, and on a larger sample.
     for (k, r) in [(50, "2.5e-7"), (50, "1.25e-7"), (400, "5.0e-7"), (400, "2.5e-7"), (400, "1.25e-7"), (400, "2.0e-6")] {
         v.push(job("rate", format!("ε̇12 = {r} per cycle, {k} discs"), false, Expect::DoneOr(RUNS), campaign(&n(k), &mu(0.5), &shear(r)), Bounds::SHEAR));
     }
-    for (k, sn) in [(400usize, "-2.0e7"), (400, "-6.0e6")] {
-        let kn = if sn == "-2.0e7" { "3.75e11" } else { "3.75e10" };
-        let scale = if kn == "3.75e11" { 3.1623 } else { 1.0 };
-        let c = campaign(&format!("{}\nsigma_n = {sn}", n(k)), &format!("mu = 0.5\nkn_r = {kn}"), &std_shear)
-            .replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {scale}\n"));
-        v.push(forced("rate", format!("probe {k} discs kn·r {kn} σn {sn}"), false, Expect::DoneOr(RUNS), c, |_| {}));
-    }
+    v.push(job("σn", "σn = -6.0e6, 400 discs", false, Expect::Done, campaign(&format!("{}\nsigma_n = -6.0e6", n(400)), &mu(0.5), &std_shear.replace("\"sigma_n\"", "-6.0e6")), Bounds::SHEAR));
     // Strain control without a servo: biaxial compression, up to where it goes dynamic.
-    for (r, quick) in [("-1.0e-6", true), ("-1.0e-4", true), ("-1.0e-3", true)] {
+    for (r, quick) in [("-1.0e-6", true), ("-1.0e-4", true), ("-5.0e-4", true)] {
         let st = format!(r#"name = "compress", strain_rate = {{ e11 = {r}, e22 = {r} }}, end = {{ cycles = 20000 }}"#);
         let b = Bounds { sigma_tol: f64::INFINITY, phi: (0.0, 90.0), void_ratio: (0.02, 0.45), gamma: (1.5, 8.0) };
         v.push(job("rate", format!("isotropic compression ε̇ = {r} per cycle, no servo"), quick, Expect::DoneOr(RUNS), campaign(&n(50), &mu(0.5), &st), b));
@@ -755,7 +760,7 @@ pub fn cases() -> Vec<Case> {
         v.push(job("gain", format!("servo gain {g} per cycle"), true, expect, campaign(&n(50), &mu(0.5), &st), Bounds::SHEAR));
     }
     for g in [1.0e-7, 1.0e-6, 3.0e-5, 1.0e-3, 0.5] {
-        v.push(forced("gain", format!("servo gain {g:e} per cycle, forced"), true, Expect::DoneOr(RUNS), std.clone(), move |j| {
+        v.push(forced("gain", format!("servo gain {g:e} per cycle, forced"), true, std.clone(), move |j| {
             if let Some(s) = &mut j.stages[0].servo {
                 s.gain = Some(g);
             }

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The extremes matrix, long version (issue 10): every case of
+# crates/runner/tests/support/extremes.rs — the quick ones run in CI as
+# crates/runner/tests/extremes.rs — printed as a Markdown table, case → outcome.
+#
+#   scripts/extremes.sh [FILE.md]        # default extremes.md; progress on stderr
+#   scripts/extremes.sh --quick          # the CI cases only
+#
+# Takes about an hour on one core (preparing 10 000 discs and the stiffest samples dominates).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=extremes.md
+args=()
+for a in "$@"; do
+  case "$a" in
+    --*) args+=("$a") ;;
+    *) out="$a" ;;
+  esac
+done
+cargo build --release -p disco-runner --example extremes
+start=$(date +%s)
+status=0
+nice -n 10 target/release/examples/extremes "${args[@]}" > "$out" || status=$?
+echo "wrote $out in $(( $(date +%s) - start )) s ($(grep -c '✗' "$out" || true) cases not as expected)" >&2
+exit $status
