@@ -11,11 +11,17 @@ use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
 use disco_dem::apparatus::stage::{EndCondition, Stage};
 use disco_dem::apparatus::test::{Event, TestError, TestRun};
 use disco_dem::engine::contact::series;
+use disco_dem::engine::stability::max_contact_damping_ratio;
 use disco_dem::prep::packing::{PackingSpec, cell_stress, dense_periodic};
 use disco_dem::prep::sizes;
 use disco_dem::{DiscType, Domain, Stiffness, World};
 use disco_fabric::{ContactVector, analyse};
 use proptest::prelude::*;
+
+/// `n` cases, or `PROPTEST_CASES` when set (to search harder: `PROPTEST_CASES=2000`).
+fn cases(n: u32) -> u32 {
+    std::env::var("PROPTEST_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(n)
+}
 
 /// `cases` random cases, no failure files (the minimal failing input is printed instead).
 fn config(cases: u32) -> ProptestConfig {
@@ -35,7 +41,12 @@ struct Disc {
 /// A random cluster: discs on a jittered grid whose spacing lets neighbours overlap by up to
 /// 8% of a radius (under the health limit of 10%), at random velocities and spins.
 fn cluster(max: usize) -> impl Strategy<Value = Vec<Disc>> {
-    (2usize..=max).prop_flat_map(|n| {
+    cluster_of(2, max)
+}
+
+/// As [`cluster`], with `min` to `max` discs.
+fn cluster_of(min: usize, max: usize) -> impl Strategy<Value = Vec<Disc>> {
+    (min..=max).prop_flat_map(|n| {
         prop::collection::vec(
             (-0.02f64..0.02, -0.02f64..0.02, -0.5f64..0.5, -0.5f64..0.5, -0.5f64..0.5, 0u32..2),
             n,
@@ -130,12 +141,12 @@ fn kinetic_across(w: &World, before: &[disco_dem::Kin]) -> f64 {
 }
 
 proptest! {
-    #![proptest_config(config(48))]
+    #![proptest_config(config(cases(48)))]
 
     /// With no boundary motion, no global damping and no gravity every contact force acts on
     /// both discs equal and opposite, friction and dashpots included: Σ m v stays put.
     #[test]
-    fn momentum_is_conserved_with_no_boundary_motion(discs in cluster(40), mu in 0.0f64..1.0, zeta in 0.0f64..1.0, cycles in 1u64..400) {
+    fn momentum_is_conserved_with_no_boundary_motion(discs in cluster(40), mu in 0.0f64..1.0, zeta in 0.0f64..max_contact_damping_ratio(0.2), cycles in 1u64..400) {
         let mut w = world(&discs, mu, zeta, 0.0);
         let (p0, scale) = momentum(&w);
         w.run(cycles).unwrap();
@@ -144,12 +155,14 @@ proptest! {
         prop_assert!((p1[0] - p0[0]).abs() <= tol && (p1[1] - p0[1]).abs() <= tol, "Σmv {p0:?} → {p1:?} (tol {tol:e})");
     }
 
-    /// With damping (global, contact, or Coulomb slip) and nothing driving the scene, the
-    /// total energy never rises above where it started and ends below it. (Step by step it
-    /// may rise a little: the explicit dashpot uses v(N−½), so at a velocity reversal it
-    /// adds ½ c Δt |v(N+½)| (|v(N−½)| − |v(N+½)|).)
+    /// With damping (global, contact, or Coulomb slip, contact damping within its accepted
+    /// range) and nothing driving the scene, the total energy never rises above where it
+    /// started and ends below it. (Step by step it may rise a little: the explicit dashpot
+    /// uses v(N−½), so at a velocity reversal it adds ½ c Δt |v(N+½)| (|v(N−½)| − |v(N+½)|).
+    /// Past the range it may rise a lot: this property found ζ = 0.98 raising a sticking
+    /// row's energy 56%, which set the range, `stability::max_contact_damping_ratio`.)
     #[test]
-    fn energy_never_increases_with_damping_and_no_driving(discs in cluster(30), mu in 0.0f64..1.0, zeta in 0.0f64..1.0, alpha in 0.0f64..0.5, cycles in 2usize..300) {
+    fn energy_never_increases_with_damping_and_no_driving(discs in cluster(30), mu in 0.0f64..1.0, zeta in 0.0f64..max_contact_damping_ratio(0.2), alpha in 0.0f64..0.5, cycles in 2usize..300) {
         prop_assume!(zeta > 0.01 || alpha > 0.01);
         let e = energies(&discs, mu, zeta, alpha, cycles);
         let (e0, end) = (e[0], e[e.len() - 1]);
@@ -201,7 +214,7 @@ fn packing(n: usize, mu: f64, seed: u64) -> World {
 }
 
 proptest! {
-    #![proptest_config(config(6))]
+    #![proptest_config(config(cases(6)))]
 
     /// A packing in static equilibrium has a symmetric stress: σ12 − σ21 = −(1/V) Σ Fs·d over
     /// contacts ≈ −(1/V) Σ of the discs' moments, which vanish in equilibrium.
@@ -229,6 +242,22 @@ fn vectors(w: &World) -> Vec<ContactVector> {
         .collect()
 }
 
+/// The discs of a periodic packing in the open plane, turned by `th` about the cell's centre,
+/// at rest, with friction `mu`.
+fn open_copy(p: &World, th: f64, mu: f64) -> World {
+    let Domain::Periodic { lx, ly } = p.domain() else { panic!("a periodic packing") };
+    let mut w = World::new(p.types().to_vec(), Domain::Open).unwrap();
+    w.set_friction(mu);
+    let (c, s) = (th.cos(), th.sin());
+    let d = p.discs();
+    for (k, t) in d.kin.iter().zip(&d.ty) {
+        let (x, y) = (k.x.rem_euclid(lx) - 0.5 * lx, k.y.rem_euclid(ly) - 0.5 * ly);
+        w.add_disc(c * x - s * y, s * x + c * y, *t);
+    }
+    w
+}
+
+#[allow(dead_code)]
 fn rotated(discs: &[Disc], th: f64) -> Vec<Disc> {
     let (c, s) = (th.cos(), th.sin());
     discs
@@ -244,40 +273,12 @@ fn same_angle(a: f64, b: f64, period: f64) -> bool {
 }
 
 proptest! {
-    #![proptest_config(config(48))]
-
-    /// Turning the sample by a whole number of histogram bins (and running it) turns every
-    /// direction by that angle and leaves every magnitude — a, b, a_n, a_t, a_ω, f_n0 — as it
-    /// was.
-    #[test]
-    fn fabric_and_force_coefficients_do_not_depend_on_how_the_sample_is_turned(discs in cluster(50), k in 0u32..36, mu in 0.0f64..1.0, cycles in 1u64..30) {
-        let th = k as f64 * std::f64::consts::TAU / 36.0;
-        let mut a = world(&discs, mu, 0.2, 0.0);
-        let mut b = world(&rotated(&discs, th), mu, 0.2, 0.0);
-        a.run(cycles).unwrap();
-        b.run(cycles).unwrap();
-        let (va, vb) = (vectors(&a), vectors(&b));
-        prop_assume!(va.len() >= 8);
-        prop_assert_eq!(va.len(), vb.len());
-        let (fa, fb) = (analyse(&va, 36, None).unwrap().coefficients, analyse(&vb, 36, None).unwrap().coefficients);
-        let close = |x: f64, y: f64| (x - y).abs() <= 1e-7 * (1.0 + x.abs().max(y.abs()));
-        for (name, x, y) in [("a", fa.a, fb.a), ("b", fa.b, fb.b), ("a_n", fa.a_n, fb.a_n), ("a_t", fa.a_t, fb.a_t), ("a_w", fa.a_w, fb.a_w)] {
-            prop_assert!(close(x, y), "{name}: {x} turned {y}");
-        }
-        prop_assert!(close(fa.f_n0 / fa.f_n0.abs().max(1e-300), fb.f_n0 / fa.f_n0.abs().max(1e-300)), "f_n0 {} vs {}", fa.f_n0, fb.f_n0);
-        let pi = std::f64::consts::PI;
-        for (name, mag, x, y, period) in [("θa", fa.a, fa.theta_a, fb.theta_a, pi), ("θf", fa.a_n, fa.theta_f, fb.theta_f, pi), ("θt", fa.a_t, fa.theta_t, fb.theta_t, pi), ("θb", fa.b, fa.theta_b, fb.theta_b, pi / 2.0)] {
-            // An angle is defined only where its coefficient is not vanishingly small.
-            if mag > 1e-6 {
-                prop_assert!(same_angle(x + th, y, period), "{name}: {x} + {th} vs {y}");
-            }
-        }
-    }
+    #![proptest_config(config(cases(48)))]
 
     /// A scene serialised at a random moment (shear springs, velocities, neighbour list and
     /// all) and restored continues exactly as the original: bit for bit.
     #[test]
-    fn a_scene_restored_from_its_checkpoint_continues_bit_identically(discs in cluster(40), mu in 0.0f64..1.0, zeta in 0.0f64..1.0, alpha in 0.0f64..0.5, before in 0u64..300, after in 1u64..300) {
+    fn a_scene_restored_from_its_checkpoint_continues_bit_identically(discs in cluster(40), mu in 0.0f64..1.0, zeta in 0.0f64..2.0, alpha in 0.0f64..0.5, before in 0u64..300, after in 1u64..300) {
         let mut w = world(&discs, mu, zeta, alpha);
         w.run(before).unwrap();
         let bytes = postcard::to_allocvec(&w).unwrap();
@@ -290,27 +291,28 @@ proptest! {
 }
 
 proptest! {
-    #![proptest_config(config(24))]
+    #![proptest_config(config(cases(24)))]
 
-    /// A test (the apparatus driving the same random cluster under a random servo and strain
-    /// rate) serialised between two random slices continues bit-identically, extracts and all.
+    /// A test (the apparatus straining a random cluster at a random rate, then a servo
+    /// driving its mean stress to a random target) serialised between two random slices
+    /// continues bit-identically, events and all.
     #[test]
-    fn a_test_restored_from_its_checkpoint_continues_bit_identically(discs in cluster(40), rate in -1e-6f64..1e-6, target in -3e6f64..-1e6, every in 1u64..500, before in 0u64..2000, after in 1u64..2000) {
-        prop_assume!(discs.len() >= 9);
+    fn a_test_restored_from_its_checkpoint_continues_bit_identically(discs in cluster_of(9, 40), rate in -1e-6f64..1e-6, target in -3e6f64..-1e6, first_stage in 1u64..1500, every in 1u64..500, before in 0u64..2000, after in 1u64..2000) {
         let mut w = world(&discs, 0.5, 0.1, 0.03);
         let dt = w.params().dt;
         let app = Apparatus::new(&mut w);
-        let stage = Stage {
-            name: "shear".into(),
-            control: Control {
-                rate: [[0.0, rate / dt], [rate / dt, 0.0]],
-                servos: vec![Servo::hold(Component::Mean, target)],
-                gain: suggested_gain(target, 3.75e10, dt),
-                integral_cycles: 100,
-                motion: BoundaryMotion::Responsive,
-                affine: false,
-            },
-            until: vec![EndCondition::Cycles(100_000)],
+        let control = |rate: f64, servos: Vec<Servo>| Control {
+            rate: [[0.0, rate / dt], [rate / dt, 0.0]],
+            servos,
+            gain: suggested_gain(target, 3.75e10, dt),
+            integral_cycles: 100,
+            motion: BoundaryMotion::Responsive,
+            affine: false,
+        };
+        let stage = |name: &str, control: Control, cycles: u64| Stage {
+            name: name.into(),
+            control,
+            until: vec![EndCondition::Cycles(cycles)],
             max_cycles: 100_000,
             extract_every: every,
             relax: None,
@@ -318,7 +320,11 @@ proptest! {
             damping: None,
             dynamic: None,
         };
-        let mut run = TestRun::new(w, app, vec![stage], vec![]).unwrap();
+        let stages = vec![
+            stage("strain", control(rate, vec![]), first_stage),
+            stage("servo", control(0.0, vec![Servo::ramp(Component::Mean, target, 500)]), 100_000),
+        ];
+        let mut run = TestRun::new(w, app, stages, vec![]).unwrap();
         let slices = |run: &mut TestRun, n: u64| -> Result<Vec<Event>, TestError> {
             let mut events = Vec::new();
             let end = run.cycle() + n;
@@ -327,15 +333,46 @@ proptest! {
             }
             Ok(events)
         };
-        // A random cluster may legitimately fail (e.g. its servo cannot hold): then both
-        // copies must fail alike.
-        let first = slices(&mut run, before);
-        prop_assume!(first.is_ok());
+        slices(&mut run, before).unwrap();
         let bytes = postcard::to_allocvec(&run).unwrap();
         let mut restored: TestRun = postcard::from_bytes(&bytes).unwrap();
         let (a, b) = (slices(&mut run, after), slices(&mut restored, after));
         prop_assert_eq!(&a, &b);
         prop_assert_eq!(postcard::to_allocvec(&run).unwrap(), postcard::to_allocvec(&restored).unwrap());
+    }
+}
+
+proptest! {
+    #![proptest_config(config(cases(24)))]
+
+    /// Turning the sample by a whole number of histogram bins (and running it) turns every
+    /// direction by that angle and leaves every magnitude — a, b, a_n, a_t, a_ω, f_n0 — as it
+    /// was. The sample: a random dense packing taken out of its periodic cell (so its rim is
+    /// free and every angle a symmetry).
+    #[test]
+    fn fabric_and_force_coefficients_do_not_depend_on_how_the_sample_is_turned(n in 30usize..80, seed in 0u64..1000, k in 0u32..36, mu in 0.0f64..1.0, cycles in 1u64..30) {
+        let th = k as f64 * std::f64::consts::TAU / 36.0;
+        let packed = packing(n, 0.5, seed);
+        let mut a = open_copy(&packed, 0.0, mu);
+        let mut b = open_copy(&packed, th, mu);
+        a.run(cycles).unwrap();
+        b.run(cycles).unwrap();
+        let (va, vb) = (vectors(&a), vectors(&b));
+        prop_assert!(va.len() >= 8, "a dense packing has contacts: {}", va.len());
+        prop_assert_eq!(va.len(), vb.len());
+        let (fa, fb) = (analyse(&va, 36, None).unwrap().coefficients, analyse(&vb, 36, None).unwrap().coefficients);
+        let close = |x: f64, y: f64| (x - y).abs() <= 1e-7 * (1.0 + x.abs().max(y.abs()));
+        for (name, x, y) in [("a", fa.a, fb.a), ("b", fa.b, fb.b), ("a_n", fa.a_n, fb.a_n), ("a_t", fa.a_t, fb.a_t), ("a_w", fa.a_w, fb.a_w)] {
+            prop_assert!(close(x, y), "{name}: {x} turned {y}");
+        }
+        prop_assert!((fa.f_n0 - fb.f_n0).abs() <= 1e-7 * fa.f_n0.abs(), "f_n0 {} vs {}", fa.f_n0, fb.f_n0);
+        let pi = std::f64::consts::PI;
+        for (name, mag, x, y, period) in [("θa", fa.a, fa.theta_a, fb.theta_a, pi), ("θf", fa.a_n, fa.theta_f, fb.theta_f, pi), ("θt", fa.a_t, fa.theta_t, fb.theta_t, pi), ("θb", fa.b, fa.theta_b, fb.theta_b, pi / 2.0)] {
+            // An angle is defined only where its coefficient is not vanishingly small.
+            if mag > 1e-6 {
+                prop_assert!(same_angle(x + th, y, period), "{name}: {x} + {th} vs {y}");
+            }
+        }
     }
 }
 

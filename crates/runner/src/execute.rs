@@ -411,8 +411,8 @@ impl Executor for PhysicsExecutor {
         let spec = sample_spec(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
         let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
         let (crit, _) = world.critical_time_step();
-        stability::contact_damping(m.beta.unwrap_or(0.0), crit).map_err(named)?;
         let plan = FidelityPlan::of(job.fidelity);
+        stability::contact_damping(m.beta.unwrap_or(0.0), crit, plan.frac).map_err(named)?;
         stability::time_step_fraction(plan.frac).map_err(named)?;
         stability::global_damping(LOADING_DAMPING, plan.frac, Relax::default().damping_factor).map_err(named)?;
         let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;

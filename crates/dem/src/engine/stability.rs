@@ -103,28 +103,40 @@ pub fn global_damping(d: f64, f: f64, boost: f64) -> Checked {
     Ok(())
 }
 
-/// Largest contact damping ratio ζ = β/Δt_crit (the dashpot cn = β kn (4.7) of a contact of
-/// two critical discs over critical damping 2√(k m_red); ω = 2/Δt_crit). Explicit dashpots
-/// on a single contact are stable up to ζ = (1 − f²)/(2f), 2.4 at f = 0.2. Measured (50 discs,
-/// pure shear): ζ = 0.12 and 1.19 ran within bounds; at 2.4 the servo lost σn (47% off),
-/// 3.6 and 6 stopped dynamic within 1.3% strain, 12 diverged.
-pub const MAX_CONTACT_DAMPING_RATIO: f64 = 1.0;
+/// The largest contact damping ratio ζ = β/Δt_crit at time-step fraction `f`: half the
+/// stability limit of one sticking contact. ζ is the dashpot cn = β kn (4.7) of a contact of
+/// two critical discs over its critical damping (ω = 2/Δt_crit). The dashpot is explicit (it
+/// uses v(N−½)), and a central-difference oscillator with an explicit dashpot is stable while
+/// (ωΔt)² + 4ζ(ωΔt) < 4. For the normal spring ωΔt = 2f, a limit of (1 − f²)/(2f) (2.4 at
+/// f = 0.2); but a sticking contact's shear spring also turns both discs (I = m r²/2), which
+/// makes its frequency and its damping ratio √3 times the normal one's (ks = kn): stable while
+/// ζ < (1 − 3f²)/(6f), 0.73 at f = 0.2, 0.54 at 0.25, 1.6 at 0.1. Discs with several contacts
+/// reach higher frequencies, hence the half. Found by the energy proptest
+/// (`tests/invariants.rs`: six overlapping discs, μ = 0.93, ζ = 0.98, energy up 56% in 7
+/// cycles); in the extremes matrix (μ = 0.5, sliding contacts have no shear dashpot) ζ = 1.19
+/// still ran, 2.4 lost σn, 3.6 stopped dynamic, 12 diverged.
+pub fn max_contact_damping_ratio(f: f64) -> f64 {
+    0.5 * (1.0 - 3.0 * f * f) / (6.0 * f)
+}
 
-/// Contact damping β (time units, cn = β kn (4.7)) on discs whose critical step is `dt_crit`.
-pub fn contact_damping(beta: f64, dt_crit: f64) -> Checked {
+/// Contact damping β (time units, cn = β kn (4.7)) on discs whose critical step is `dt_crit`,
+/// at time-step fraction `f`.
+pub fn contact_damping(beta: f64, dt_crit: f64, f: f64) -> Checked {
     finite("beta", beta)?;
     if beta < 0.0 {
         return refuse("beta", format!("must be ≥ 0, found {beta}"));
     }
     let zeta = beta / dt_crit;
-    if zeta > MAX_CONTACT_DAMPING_RATIO {
+    let max = max_contact_damping_ratio(f);
+    if zeta > max {
         return refuse(
             "beta",
             format!(
                 "β = {beta:e} is {zeta:.3e} × critical contact damping (ζ = β/Δt_crit, Δt_crit = {dt_crit:.3e}): above \
-                 ζ = {MAX_CONTACT_DAMPING_RATIO} (critical damping) explicit dashpots disturb a dense packing (measured: at \
-                 ζ = 2.4 the servo lost σn, 3.6 stopped dynamic, 12 diverged); use β ≤ {:.3e} (ζ = 0.1 is β = {:.3e})",
-                MAX_CONTACT_DAMPING_RATIO * dt_crit,
+                 ζ = {max:.3} at the time-step fraction {f} the explicit dashpot of a sticking contact feeds energy into \
+                 the packing instead of removing it (half the single contact's limit (1 − 3f²)/(6f); measured: energy up \
+                 56% at ζ = 0.98, the servo lost σn at 2.4, divergence at 12); use β ≤ {:.3e} (ζ = 0.1 is β = {:.3e})",
+                max * dt_crit,
                 0.1 * dt_crit
             ),
         );
@@ -498,6 +510,9 @@ mod tests {
     #[test]
     fn the_thesis_settings_are_inside_every_range() {
         assert!(time_step_fraction(0.2).is_ok() && time_step_fraction(0.25).is_ok() && time_step_fraction(0.1).is_ok());
+        // ζ = 0.1 is accepted at every fidelity's step.
+        assert!([0.1, 0.2, 0.25].iter().all(|&f| contact_damping(0.1 * 6.5e-6, 6.5e-6, f).is_ok()));
+        assert!((max_contact_damping_ratio(0.2) - 0.3667).abs() < 1e-4);
         assert!(global_damping(0.03, 0.25, 10.0).is_ok());
         assert!(servo_gain(0.05 * 2e6 / 3.75e10, -2e6, 3.75e10).is_ok());
         assert!(loading_rate(5e-7, Some(0.05 * 2e6 / 3.75e10)).is_ok());
@@ -509,7 +524,7 @@ mod tests {
     #[test]
     fn refusals_say_why() {
         // The runner README once suggested these: both unstable at the standard step.
-        let e = contact_damping(0.05, 2.05e-5).unwrap_err();
+        let e = contact_damping(0.05, 2.05e-5, 0.2).unwrap_err();
         assert!(e.reason.contains("critical contact damping"), "{e}");
         let e = servo_gain(0.5, -2e6, 3.75e10).unwrap_err();
         assert!(e.reason.contains("overshoots"), "{e}");
