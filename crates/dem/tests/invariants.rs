@@ -348,9 +348,9 @@ proptest! {
     /// Turning the sample by a whole number of histogram bins (and running it) turns every
     /// direction by that angle and leaves every magnitude — a, b, a_n, a_t, a_ω, f_n0 — as it
     /// was. The sample: a random dense packing taken out of its periodic cell (so its rim is
-    /// free and every angle a symmetry).
+    /// free and every angle a symmetry), run for a few cycles.
     #[test]
-    fn fabric_and_force_coefficients_do_not_depend_on_how_the_sample_is_turned(n in 30usize..80, seed in 0u64..1000, k in 0u32..36, mu in 0.0f64..1.0, cycles in 1u64..30) {
+    fn fabric_and_force_coefficients_do_not_depend_on_how_the_sample_is_turned(n in 40usize..80, seed in 0u64..1000, k in 0u32..36, mu in 0.0f64..1.0, cycles in 1u64..12) {
         let th = k as f64 * std::f64::consts::TAU / 36.0;
         let packed = packing(n, 0.5, seed);
         let mut a = open_copy(&packed, 0.0, mu);
@@ -358,6 +358,7 @@ proptest! {
         a.run(cycles).unwrap();
         b.run(cycles).unwrap();
         let (va, vb) = (vectors(&a), vectors(&b));
+        // Out of its cell the packing expands; a few cycles in it still has most contacts.
         prop_assert!(va.len() >= 8, "a dense packing has contacts: {}", va.len());
         prop_assert_eq!(va.len(), vb.len());
         let (fa, fb) = (analyse(&va, 36, None).unwrap().coefficients, analyse(&vb, 36, None).unwrap().coefficients);
