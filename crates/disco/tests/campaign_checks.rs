@@ -179,8 +179,8 @@ fn an_unknown_distribution_is_refused_with_the_known_ones() {
 fn bad_radii_csvs_are_refused_with_their_own_line() {
     let cases: [(&[u8], &str); 5] = [
         (b"radius,count\n1.0,30\n\xff\xfe,3\n", "radii.csv:3: not UTF-8"),
-        (b"radius,count\n1.0,30\n-1.0,30\n", "radii.csv:3: radius must be > 0, got -1"),
-        (b"radius,count\n1.0,30\nNaN,30\n", "radii.csv:3: radius must be > 0, got NaN"),
+        (b"radius,count\n1.0,30\n-1.0,30\n", "radii.csv:3: radius must be a finite number > 0, got -1"),
+        (b"radius,count\n1.0,30\nNaN,30\n", "radii.csv:3: radius must be a finite number > 0, got NaN"),
         (b"", "no discs in the distribution"),
         (b"radius,count\n", "no discs in the distribution"),
     ];
@@ -226,6 +226,29 @@ fn non_finite_values_and_zero_times_are_refused() {
     refused(&campaign(SAMPLE, "mu = 0.5", SHEAR, extra), "times = 0", &["`times` must be ≥ 1"]);
 }
 
+/// The tables other issues added to a campaign (`[slurm]`, `[extract] snapshots`) are checked
+/// by `check` as well, where they are written; valid ones pass.
+#[test]
+fn slurm_and_snapshot_settings_are_checked_where_they_are_written() {
+    let with = |extra: &str| format!("{}{extra}", campaign(SAMPLE, "mu = 0.5", SHEAR, ""));
+    for v in ["inf", "nan", "0.0", "-5.0"] {
+        refused(&with(&format!("[slurm]\ncheckpoint_secs = {v}\n")), "checkpoint_secs =", &["[slurm]: checkpoint_secs must be a finite number > 0"]);
+    }
+    refused(&with("[slurm]\ntime = \"forever\"\n"), "time =", &["[slurm]:"]);
+    refused(&with("[slurm]\nmem = \"lots\"\n"), "mem =", &["[slurm]:"]);
+    refused(&with("[slurm]\nwalltime = \"01:00:00\"\n"), "walltime", &["unknown field `walltime`"]);
+    let (ok, err, _d) = check(&with("[slurm]\ntime = \"01:00:00\"\ncheckpoint_secs = 300\nmem = \"2G\"\n"));
+    assert!(ok, "a valid [slurm] table is refused: {err}");
+    let snap = |v: &str| campaign(SAMPLE, "mu = 0.5", SHEAR, &format!("[extract]\nsnapshots = {v}"));
+    refused(&snap("\"bogus\""), "snapshots =", &["`snapshots` must be"]);
+    refused(&snap("0"), "snapshots =", &["`snapshots` must be"]);
+    refused(&snap("[0.01, nan]"), "snapshots =", &["`snapshots`"]);
+    for v in ["\"stage_end\"", "5", "[0.01, 0.02]"] {
+        let (ok, err, _d) = check(&snap(v));
+        assert!(ok, "snapshots = {v} refused: {err}");
+    }
+}
+
 // ---- Part 2, item 14: resource bounds, refused before anything is allocated.
 
 #[test]
@@ -233,9 +256,9 @@ fn sizes_no_machine_holds_are_refused_at_once() {
     let t = Instant::now();
     refused(&campaign(SAMPLE, "mu = 0.5", SHEAR, "[extract]\nbins = 100000000"), "bins = ", &["`bins` must be ≤ 3600"]);
     refused(&campaign(SAMPLE, "mu = 0.5\nkn_r = 1e300", SHEAR, ""), "kn_r = 1e300", &["× the cycles"]);
-    refused(&campaign("distribution = \"thesis-1000\"\ndiscs = 4000000000", "mu = 0.5", SHEAR, ""), "discs =", &["`discs` must be ≤ 1000000"]);
-    refused(&campaign("distribution = \"thesis-1000\"\ndiscs = 2000000", "mu = 0.5", SHEAR, ""), "discs =", &["must be ≤ 1000000"]);
-    refused(&campaign("radii = [{ r = 1.0, n = 4000000000 }]", "mu = 0.5", SHEAR, ""), "radii =", &["more than 1000000"]);
+    refused(&campaign("distribution = \"thesis-1000\"\ndiscs = 4000000000", "mu = 0.5", SHEAR, ""), "discs =", &["`discs`: 4000000000 discs is above 1000000", "GB", "hours per million cycles"]);
+    refused(&campaign("distribution = \"thesis-1000\"\ndiscs = 2000000", "mu = 0.5", SHEAR, ""), "discs =", &["2000000 discs is above 1000000"]);
+    refused(&campaign("radii = [{ r = 1.0, n = 4000000000 }]", "mu = 0.5", SHEAR, ""), "radii =", &["add up to 4000000000 discs", "is above 1000000", "GB"]);
     let extra = "[load_paths.many]\n[[load_paths.many.stages]]\nuse = \"p\"\ntimes = 1000000000\n";
     refused(&campaign(SAMPLE, "mu = 0.5", SHEAR, extra), "times = 1000000000", &["expands to 1000000000 stages"]);
     let every = SHEAR.replace("end = {", "extract_every = 1, end = {");

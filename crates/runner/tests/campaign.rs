@@ -247,7 +247,7 @@ fn bad_files_name_line_and_column() {
     let src = BASE.replace("distribution = \"thesis-1000\"", "radii = [{ r = 1.0, n = 10 }, { r = -0.5, n = 3 }]");
     let (l, _, m2) = err_at(&src);
     assert_eq!(l, line_of(&src, "radii ="), "{m2}");
-    assert!(m2.contains("radius must be > 0"), "{m2} / {m}");
+    assert!(m2.contains("radius must be a finite number > 0"), "{m2} / {m}");
     let src = BASE.replace("fidelity = \"draft\"", "fidelity = \"best\"");
     let (l, _, _) = err_at(&src);
     assert_eq!(l, line_of(&src, "\"best\""));

@@ -399,7 +399,7 @@ pub fn stiffness(kn_r: f64, density: f64) -> Checked {
             "kn_r",
             format!(
                 "kn·r/ρ = {:.3e} is {ratio:.2e} × the thesis's 3.75e10: every stage would need {:.2e} × the cycles (the \
-                 critical step (4.15) shrinks as 1/√k); the limit is {MAX_STIFFNESS_RATIO:e} × (100 × the cycles)",
+                 critical step (4.15) shrinks as 1/√k); the limit is {MAX_STIFFNESS_RATIO:e} × the thesis's, which needs 100 × its cycles",
                 kn_r / density,
                 ratio.sqrt()
             ),

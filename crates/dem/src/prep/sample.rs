@@ -111,7 +111,7 @@ impl SampleSpec {
             return bad("a sample needs at least 3 discs".into());
         }
         if let Some(r) = self.sizes.iter().find(|s| !(s.0 > 0.0 && s.0.is_finite())) {
-            return bad(format!("radius must be > 0, got {}", r.0));
+            return bad(format!("radius must be a finite number > 0, got {}", r.0));
         }
         if !(self.sigma_n < 0.0 && self.sigma_n.is_finite()) {
             return bad(format!("confining stress σn must be compressive (< 0), got {}", self.sigma_n));

@@ -49,7 +49,7 @@ pub fn parse(text: &str) -> Result<Vec<(f64, usize)>, SizesError> {
         let r: f64 = r.parse().map_err(|_| bad(format!("radius '{r}' is not a number")))?;
         let c: usize = c.parse().map_err(|_| bad(format!("count '{c}' is not a whole number")))?;
         if !(r > 0.0 && r.is_finite()) {
-            return Err(bad(format!("radius must be > 0, got {r}")));
+            return Err(bad(format!("radius must be a finite number > 0, got {r}")));
         }
         if c > 0 {
             rows.push((r, c));
@@ -93,7 +93,7 @@ mod tests {
     #[test]
     fn bad_rows_name_their_line() {
         let e = parse("radius,count\n1.0,3\n-1,2\n").unwrap_err();
-        assert_eq!(e, SizesError::Bad { line: 3, msg: "radius must be > 0, got -1".into() });
+        assert_eq!(e, SizesError::Bad { line: 3, msg: "radius must be a finite number > 0, got -1".into() });
         assert!(matches!(named("nope"), Err(SizesError::Unknown(_))));
     }
 

@@ -106,7 +106,6 @@ const MAXIMA: &[(&str, f64, &str)] = &[
         3600.0,
         "every extract stores one histogram row per bin (3600 is 0.1° wide; the thesis used 36)",
     ),
-    ("discs", disco_dem::engine::stability::MAX_DISCS as f64, "see disco_dem::engine::stability::disc_count (memory and time)"),
     (
         "cycles_scale",
         1000.0,
@@ -226,6 +225,10 @@ fn check_bounded(name: &str, v: &Value) -> Result<Value, String> {
         Value::Float(f) => *f,
         _ => return Ok(nv),
     };
+    if name == "discs" && x > disco_dem::engine::stability::MAX_DISCS as f64 {
+        // The sample's own range owns the reason (memory and time of that many discs).
+        return disco_dem::engine::stability::disc_count(x as usize).map(|()| nv).map_err(|e| format!("`discs`: {}", e.reason));
+    }
     match MAXIMA.iter().find(|(n, _, _)| *n == name) {
         Some((_, max, why)) if x > *max => Err(format!("`{name}` must be ≤ {max}, found {x}: {why}")),
         _ => Ok(nv),
@@ -283,7 +286,7 @@ pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusCla
             _ => return Err(e(format!("radii[{i}]: `r` (a number) is required"))),
         };
         if !(r > 0.0 && r.is_finite()) {
-            return Err(e(format!("radii[{i}]: radius must be > 0, found {r}")));
+            return Err(e(format!("radii[{i}]: radius must be a finite number > 0, found {r}")));
         }
         let n = match t.get("n") {
             Some(Value::Integer(n)) if *n > 0 && *n <= u32::MAX as i64 => *n as u32,
@@ -297,8 +300,8 @@ pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusCla
     let total: u64 = out.iter().map(|c| u64::from(c.n)).sum();
     if total > disco_dem::engine::stability::MAX_DISCS as u64 {
         return Err(e(format!(
-            "`radii` add up to {total} discs, more than {}: see disco_dem::engine::stability::disc_count (memory and time)",
-            disco_dem::engine::stability::MAX_DISCS
+            "`radii` add up to {total} discs: {}",
+            disco_dem::engine::stability::disc_count(total as usize).err().map(|e| e.reason).unwrap_or_default()
         )));
     }
     Ok(out)

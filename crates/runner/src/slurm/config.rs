@@ -132,9 +132,11 @@ pub fn validate(t: &SlurmTable) -> Result<(), (Option<std::ops::Range<usize>>, S
         }
     }
     if let Some(c) = &t.checkpoint_secs
-        && (c.get_ref().is_nan() || *c.get_ref() <= 0.0)
+        && !(c.get_ref().is_finite() && *c.get_ref() > 0.0)
     {
-        return Err((Some(c.span()), "checkpoint_secs must be > 0".into()));
+        // inf would mean no periodic checkpoint at all: a task killed without a signal loses
+        // everything since it started.
+        return Err((Some(c.span()), format!("checkpoint_secs must be a finite number > 0, found {}", c.get_ref())));
     }
     if let Some(m) = &t.max_parallel
         && *m.get_ref() == 0
