@@ -27,9 +27,9 @@ struct Report {
 }
 
 pub fn run(discs: usize, cycles: u64, threads: usize, seed: u64, format: Format) -> anyhow::Result<()> {
-    if discs < 2 {
-        bail!("--discs must be at least 2, got {discs}");
-    }
+    // The sample's own range: fewer than 20 discs do not pack (2 overlapped at once), and
+    // the upper bound is memory and time, refused before anything is allocated.
+    disco_dem::engine::stability::disc_count(discs).map_err(|e| anyhow::anyhow!("--discs: {}", e.reason))?;
     if threads == 0 {
         bail!("--threads must be at least 1");
     }

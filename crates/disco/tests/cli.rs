@@ -30,9 +30,14 @@ fn bench_prints_one_json_object_with_the_interface_keys() {
 
 #[test]
 fn bench_rejects_nonsense_arguments() {
-    let out = disco().args(["bench", "--discs", "1", "--format", "json"]).output().unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--discs"));
+    for (n, why) in [("1", "at least 20 discs"), ("2", "at least 20 discs"), ("100000000000", "GB")] {
+        let t = std::time::Instant::now();
+        let out = disco().args(["bench", "--discs", n, "--format", "json"]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("--discs") && err.contains(why), "--discs {n}: {err}");
+        // Refused before anything is allocated (1e11 discs used to hang allocating).
+        assert!(t.elapsed() < std::time::Duration::from_secs(10), "--discs {n}: {:?}", t.elapsed());
+    }
 }
 
 #[test]
