@@ -493,7 +493,16 @@ impl Executor for PhysicsExecutor {
                 let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
                 sink.checkpoint(cycle, bytes)?;
             }
-            let ev = st.run.advance(SLICE).map_err(fatal)?;
+            // The engine names the cause and the (test's) cycle; the job's stage is said here.
+            let ev = st.run.advance(SLICE).map_err(|e| {
+                let k = st.run.stage;
+                fatal(format!(
+                    "stage {} '{}', {} cycles into it: {e}",
+                    k + 1,
+                    stage_name(&st.run, k),
+                    st.run.cycle().saturating_sub(st.stage_start)
+                ))
+            })?;
             match ev {
                 Event::Progress => {}
                 Event::Extract(m) => {
