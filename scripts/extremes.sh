@@ -5,16 +5,19 @@
 #
 #   scripts/extremes.sh [FILE.md]        # default extremes.md; progress on stderr
 #   scripts/extremes.sh --quick          # the CI cases only
+#   scripts/extremes.sh --only TEXT      # the cases whose group or name contains TEXT
+#   scripts/extremes.sh --limit SECONDS  # wall-time limit of one case (default 1800)
 #
 # Takes about an hour on one core (preparing 10 000 discs and the stiffest samples dominates).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=extremes.md
 args=()
-for a in "$@"; do
-  case "$a" in
-    --*) args+=("$a") ;;
-    *) out="$a" ;;
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --only|--limit) args+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
+    --*) args+=("$1"); shift ;;
+    *) out="$1"; shift ;;
   esac
 done
 cargo build --release -p disco-runner --example extremes
