@@ -41,7 +41,9 @@ fn slurm_up(test: &str) -> bool {
 }
 
 /// A campaign of pure-shear jobs on 200-disc samples (≈ 4.5 s of sample preparation each),
-/// one per μ, each loading for `cycles` cycles (≈ 6.7 µs per cycle here).
+/// one per μ, each loading for `cycles` cycles (≈ 6.7 µs per cycle here). The rate is the
+/// slowest `disco check` accepts on 200 discs (slower, the responsive boundary absorbs the
+/// shear: `disco_dem::engine::stability::boundary_response`).
 fn campaign(dir: &Path, name: &str, mus: &[f64], cycles: u64, slurm: &str) -> PathBuf {
     let f = dir.join(format!("{name}.toml"));
     let mus: Vec<String> = mus.iter().map(|m| m.to_string()).collect();
@@ -61,7 +63,7 @@ kn_r = 3.75e10
 every = 20000
 snapshots = 10
 [load_paths.shear]
-stages = [{{ name = "shear", strain_rate = {{ e12 = 2.0e-8 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n" }}, end = {{ cycles = {cycles} }}, stop_if_dynamic = false }}]
+stages = [{{ name = "shear", strain_rate = {{ e12 = 2.0e-7 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n" }}, end = {{ cycles = {cycles} }}, stop_if_dynamic = false }}]
 [[matrix]]
 load_path = "shear"
 mu = [{}]
