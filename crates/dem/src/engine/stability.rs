@@ -210,7 +210,7 @@ pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
         return refuse(
             "strain_rate",
             format!(
-                "{rate:e} per cycle is {:.1} × the servo's gain {g:e} per cycle: the servo corrects at most its gain per cycle, \
+                "{rate:e} per cycle is {:.1} × the servo's gain {g:.3e} per cycle: the servo corrects at most its gain per cycle, \
                  so it cannot hold the stress against this rate (measured: 7.5 × left σn 93% off its target); use a rate ≤ \
                  {:.2e}, a larger `gain`, or `cycles_scale` (stiffer discs need √(kn·r/3.75e10) times more cycles)",
                 r / g,
