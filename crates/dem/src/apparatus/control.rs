@@ -137,16 +137,7 @@ impl ActiveControl {
 
     /// Relative error of every servo against its *final* target, max over servos (0 if none).
     pub fn final_error(&self, stress: &Tensor) -> f64 {
-        let sn = 0.5 * (stress[0][0] + stress[1][1]);
-        let reference = self.control.normal_reference().unwrap_or(sn.abs());
-        self.control
-            .servos
-            .iter()
-            .map(|s| {
-                let norm = if s.target.abs() > 0.0 { s.target.abs() } else { reference };
-                (s.component.of(stress) - s.target).abs() / norm
-            })
-            .fold(0.0, f64::max)
+        self.worst(stress).map_or(0.0, |w| w.3)
     }
 
     /// The servo component furthest from its final target: (component, target, measured,
