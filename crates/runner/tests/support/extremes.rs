@@ -273,7 +273,7 @@ fn check_extracts(job: &JobSpec, ex: &[Extract], stages: &[StageEvent], phi_max:
     let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
     match phi_max {
         Some(p) if p >= b.phi.0 && p <= b.phi.1 => {}
-        p => bad.push(format!("φ_max {p:?} outside {:.0}–{:.0}°", b.phi.0, b.phi.1)),
+        p => bad.push(format!("φ_max {} outside {:.0}–{:.0}°", p.map_or("none".into(), |x| format!("{x:.1}°")), b.phi.0, b.phi.1)),
     }
     let range = |f: fn(&Extract) -> Option<f64>| {
         ex.iter().filter_map(f).fold((f64::MAX, f64::MIN), |(lo, hi), x| (lo.min(x), hi.max(x)))
