@@ -301,6 +301,29 @@ fn unstable_damping_and_servo_gain_are_refused_with_the_reason() {
     assert!(ok, "{err}");
 }
 
+/// A Slurm submission is checked as a local run is: nothing reaches sbatch (or the database)
+/// that a task would refuse.
+#[test]
+fn a_slurm_submission_is_refused_like_a_local_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = campaign(SAMPLE, "mu = 0.5\nbeta = 0.05", SHEAR, "");
+    std::fs::write(dir.path().join("c.toml"), &text).unwrap();
+    for cmd in ["submit", "run"] {
+        for extra in [&["--dry-run"][..], &[][..]] {
+            let mut args = vec![cmd, "c.toml", "--db", "x.sqlite", "--backend", "slurm"];
+            args.extend_from_slice(extra);
+            let o = disco_in(dir.path(), &args);
+            let err = stderr(&o);
+            assert!(!o.status.success() && err.contains("c.toml:8:8") && err.contains("critical contact damping"), "{args:?}: {err}");
+            assert!(!dir.path().join("x.sqlite").exists(), "{args:?} created a database");
+        }
+    }
+    let ok = campaign(SAMPLE, "mu = 0.5", SHEAR, "");
+    std::fs::write(dir.path().join("c.toml"), &ok).unwrap();
+    let o = disco_in(dir.path(), &["submit", "c.toml", "--db", "x.sqlite", "--backend", "slurm", "--dry-run"]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("#SBATCH"), "{}", stderr(&o));
+}
+
 /// The TOML block of the runner README's campaign example.
 fn readme_campaign() -> String {
     let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../runner/README.md")).unwrap();
