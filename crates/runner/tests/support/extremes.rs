@@ -663,8 +663,8 @@ pub fn cases() -> Vec<Case> {
     ] {
         v.push(job("K0", format!("K0 = {k0}"), true, expect, campaign(&format!("{}\nk0 = {k0}", n(50)), &mu(0.5), &std_shear), Bounds::SHEAR));
     }
-    for k0 in ["2.0", "3.0"] {
-        v.push(job("K0", format!("K0 = {k0}, 400 discs"), false, Expect::DoneOr(RUNS), campaign(&format!("{}\nk0 = {k0}", n(400)), &mu(0.5), &std_shear), Bounds::SHEAR));
+    for (k0, expect) in [("2.0", Expect::DoneOr(RUNS)), ("3.0", refused(&["0.5–2"]))] {
+        v.push(job("K0", format!("K0 = {k0}, 400 discs"), false, expect, campaign(&format!("{}\nk0 = {k0}", n(400)), &mu(0.5), &std_shear), Bounds::SHEAR));
     }
     v.push(forced("K0", "K0 = 5, forced", false, std.clone(), |j| j.sample.k0 = 5.0));
 
@@ -740,8 +740,10 @@ pub fn cases() -> Vec<Case> {
         v.push(forced("rate", format!("ε̇12 = {r:e} per cycle, forced"), true, std.clone(), move |j| j.stages[0].strain_rate.e12 = r));
     }
     // Rate dependence below the thesis's rate, and on a larger sample.
+    // (At 50 discs the slower rates are refused: the responsive boundary would absorb them.)
     for (k, r) in [(50, "2.5e-7"), (50, "1.25e-7"), (400, "5.0e-7"), (400, "2.5e-7"), (400, "1.25e-7"), (400, "2.0e-6")] {
-        v.push(job("rate", format!("ε̇12 = {r} per cycle, {k} discs"), false, Expect::DoneOr(RUNS), campaign(&n(k), &mu(0.5), &shear(r)), Bounds::SHEAR));
+        let expect = if k == 50 { refused(&["absorb"]) } else { Expect::DoneOr(RUNS) };
+        v.push(job("rate", format!("ε̇12 = {r} per cycle, {k} discs"), false, expect, campaign(&n(k), &mu(0.5), &shear(r)), Bounds::SHEAR));
     }
     v.push(job("σn", "σn = -6.0e6, 400 discs", false, Expect::Done, campaign(&format!("{}\nsigma_n = -6.0e6", n(400)), &mu(0.5), &std_shear.replace("\"sigma_n\"", "-6.0e6")), Bounds::SHEAR));
     // Strain control without a servo: biaxial compression, up to where it goes dynamic.
