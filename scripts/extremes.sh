@@ -8,7 +8,7 @@
 #   scripts/extremes.sh --only TEXT      # the cases whose group or name contains TEXT
 #   scripts/extremes.sh --limit SECONDS  # wall-time limit of one case (default 1800)
 #
-# Takes about an hour on one core (preparing 10 000 discs and the stiffest samples dominates).
+# Takes about 33 minutes on one core (124 cases; preparing 10 000 discs and the stiffest samples dominates).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=extremes.md
