@@ -25,9 +25,11 @@ use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
 use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
+use disco_dem::engine::stability::{self, Refusal};
+use disco_dem::{Domain, World};
 use disco_fabric::ContactVector;
 
-use crate::executor::{Executor, JobError, JobSink};
+use crate::executor::{CheckError, Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{Fidelity, JobSpec, SAMPLE_FORMAT, StageSpec};
@@ -46,6 +48,12 @@ const LOADING_DAMPING: f64 = 0.03;
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
+/// Most extracts one job may store, counted up to each stage's cycle cap: the executor keeps
+/// them for the summary and in every checkpoint (~0.7 kB each in memory, ~0.4 kB in a
+/// checkpoint), so a million is 0.7 GB.
+const MAX_EXTRACTS: u64 = 1_000_000;
+/// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
+const MAX_HISTOGRAM_ROWS: u64 = 50_000_000;
 
 /// What a fidelity level means.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -245,6 +253,21 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
     by.min().unwrap_or(20_000).min(st.max_cycles)
 }
 
+/// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
+/// dem stages of its load path, validated.
+fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
+    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
+    let (crit, _) = world.critical_time_step();
+    let dt_standard = FRAC_STANDARD * crit;
+    let dt = world.params().dt;
+    let stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
+    for s in &stages {
+        // dt-dependent quantities were computed with the world's Δt; per-time rates too.
+        s.validate().map_err(fatal)?;
+    }
+    Ok(stages)
+}
+
 fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     if job.stages.is_empty() {
         return Err(fatal("the job has no stages"));
@@ -253,15 +276,8 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     world.set_friction(job.material.mu);
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
-    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
-    let (crit, _) = world.critical_time_step();
-    let dt_standard = FRAC_STANDARD * crit;
+    let stages = stages_for(job, &mut world)?;
     let dt = world.params().dt;
-    let mut stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
-    for s in &mut stages {
-        // dt-dependent quantities were computed with the world's Δt; per-time rates too.
-        s.validate().map_err(fatal)?;
-    }
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
@@ -382,6 +398,79 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
 }
 
 impl Executor for PhysicsExecutor {
+    /// The job's settings against their stability ranges ([`stability`]) at the job's own
+    /// time step, with the conversions `execute` uses; then the sample and the stages on a
+    /// world of the sample's disc types, validated as `execute` validates them; and the
+    /// number of extracts the job can store. Nothing is prepared or run.
+    fn check(&self, job: &JobSpec) -> Result<(), CheckError> {
+        let at = |stage: Option<usize>, setting: &'static str| move |r: Refusal| CheckError { stage, setting: Some(setting), reason: r.reason };
+        let named = |r: Refusal| CheckError { stage: None, setting: Some(r.setting), reason: r.reason };
+        if job.stages.is_empty() {
+            return Err(CheckError::job("the job has no stages"));
+        }
+        let m = &job.material;
+        let density = m.density.unwrap_or(DENSITY);
+        stability::stiffness(m.kn_r, density).map_err(named)?;
+        stability::friction(m.mu).map_err(named)?;
+        stability::confining_stress(job.sample.sigma_n, m.kn_r, density).map_err(named)?;
+        stability::k0(job.sample.k0).map_err(named)?;
+        let sizes = sizes_of(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let n: usize = sizes.iter().map(|s| s.1).sum();
+        let counted = if job.sample.discs.is_some() { "discs" } else { "sample" };
+        stability::disc_count(n).map_err(at(None, counted))?;
+        let (r_min, r_max) = sizes.iter().fold((f64::MAX, 0.0f64), |(a, b), s| (a.min(s.0), b.max(s.0)));
+        stability::radius_ratio(r_min, r_max).map_err(at(None, "radii"))?;
+        let spec = sample_spec(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
+        let (crit, _) = world.critical_time_step();
+        let plan = FidelityPlan::of(job.fidelity);
+        stability::contact_damping(m.beta.unwrap_or(0.0), crit, plan.frac).map_err(named)?;
+        stability::time_step_fraction(plan.frac).map_err(named)?;
+        stability::global_damping(LOADING_DAMPING, plan.frac, Relax::default().damping_factor).map_err(named)?;
+        let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;
+        let dt = world.params().dt;
+        let (mut extracts, bins) = (0u64, u64::from(job.extract.bins.max(1)));
+        for (k, st) in stages.iter().enumerate() {
+            let c = &st.control;
+            let gain = c.gain * dt;
+            if !c.servos.is_empty() {
+                let normal: Vec<f64> = c.servos.iter().filter(|s| s.component.is_normal()).map(|s| s.target.abs()).collect();
+                let sigma = if normal.is_empty() { job.sample.sigma_n.abs() } else { normal.iter().sum::<f64>() / normal.len() as f64 };
+                stability::servo_gain(gain, sigma, m.kn_r).map_err(at(Some(k), "gain"))?;
+            }
+            let r = c.rate;
+            let (key, rate) = [("e11", r[0][0]), ("e22", r[1][1]), ("e12", r[0][1])]
+                .into_iter()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .expect("three components");
+            let servo_gain = (!c.servos.is_empty()).then_some(gain);
+            stability::loading_rate(rate * dt, servo_gain).map_err(at(Some(k), key))?;
+            if !c.servos.is_empty() {
+                stability::boundary_response(job.sample.sigma_n, m.kn_r, plan.frac, rate * dt, n).map_err(at(Some(k), key))?;
+            }
+            // Its cycle cap (or a cycle count that ends it) bounds what a stage can store,
+            // whatever else ends it.
+            let longest = st.until.iter().filter_map(|u| if let EndCondition::Cycles(n) = u { Some(*n) } else { None }).fold(st.max_cycles, u64::min);
+            let stored = longest / st.extract_every.max(1) + 1;
+            extracts = extracts.saturating_add(stored);
+            if extracts > MAX_EXTRACTS || extracts.saturating_mul(bins) > MAX_HISTOGRAM_ROWS {
+                return Err(CheckError {
+                    stage: Some(k),
+                    setting: Some("extract_every"),
+                    reason: format!(
+                        "the job could store {extracts} extracts ({} histogram rows at {bins} bins) by stage `{}` (an extract every \
+                         {} cycles for up to {longest} cycles): more than {MAX_EXTRACTS} extracts or {MAX_HISTOGRAM_ROWS} rows; extract \
+                         less often, or give the stage a `max_cycles`",
+                        extracts.saturating_mul(bins),
+                        st.name,
+                        st.extract_every
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
         let bins = (job.extract.bins as usize).max(1);
         let mut st: State = match resume {
@@ -416,7 +505,16 @@ impl Executor for PhysicsExecutor {
                 let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
                 sink.checkpoint(cycle, bytes)?;
             }
-            let ev = st.run.advance(SLICE).map_err(fatal)?;
+            // The engine names the cause and the (test's) cycle; the job's stage is said here.
+            let ev = st.run.advance(SLICE).map_err(|e| {
+                let k = st.run.stage;
+                fatal(format!(
+                    "stage {} '{}', {} cycles into it: {e}",
+                    k + 1,
+                    stage_name(&st.run, k),
+                    st.run.cycle().saturating_sub(st.stage_start)
+                ))
+            })?;
             match ev {
                 Event::Progress => {}
                 Event::Extract(m) => {
@@ -438,6 +536,15 @@ impl Executor for PhysicsExecutor {
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    if reason == EndReason::CycleLimit && job.stages.get(stage).is_some_and(|s| s.end.max_cycles.is_none()) {
+                        // The user gave no cap, so this is not an end they asked for.
+                        let eps = st.extracts.last().and_then(|e| e.eps_t).unwrap_or(f64::NAN);
+                        return Err(fatal(format!(
+                            "cycle {now}: stage '{}' ran into the cap of {DEFAULT_MAX_CYCLES} cycles (no `max_cycles` given) \
+                             before its end condition, at εt = {eps:.4}: the loading does not progress",
+                            stage_name(&st.run, stage)
+                        )));
+                    }
                     // The state is still that of the stage's last extract.
                     if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
                         sink.snapshot(Snapshot::capture(&st.run, now, stage as u32));

@@ -3,7 +3,8 @@
 //! are plain data; lanes (the numbers the kernel computes with) reads them; contact (the law,
 //! its mixing rules, the kernel) reads lanes; neighbor (the pair list) reads contact; cycle
 //! (the numeric core of a cycle over blocks) reads neighbor and discs; world (a scene, its
-//! cycle's policy, rebuilds) and health (its checks) sit on top.
+//! cycle's policy, rebuilds) and health (its checks) sit on top. stability
+//! (the ranges of every setting, used by all layers above) imports nothing.
 
 pub mod contact;
 pub(crate) mod cycle;
@@ -13,4 +14,5 @@ pub mod health;
 pub mod lanes;
 pub mod material;
 pub mod neighbor;
+pub mod stability;
 pub mod world;

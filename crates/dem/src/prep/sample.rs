@@ -111,7 +111,7 @@ impl SampleSpec {
             return bad("a sample needs at least 3 discs".into());
         }
         if let Some(r) = self.sizes.iter().find(|s| !(s.0 > 0.0 && s.0.is_finite())) {
-            return bad(format!("radius must be > 0, got {}", r.0));
+            return bad(format!("radius must be a finite number > 0, got {}", r.0));
         }
         if !(self.sigma_n < 0.0 && self.sigma_n.is_finite()) {
             return bad(format!("confining stress σn must be compressive (< 0), got {}", self.sigma_n));
@@ -592,7 +592,9 @@ pub fn finish(spec: &SampleSpec, base: Frictionless) -> Result<Sample, SampleErr
             cycles: world.cycle,
             what: format!(
                 "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
-                 (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step fraction may help",
+                 (out-of-balance ratio {:.2e}): the packing does not hold its stress once the boundary is frozen \
+                 (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, and |σn|/kn·r outside \
+                 the range of `stability::confining_stress`)",
                 final_state.stress[0][0],
                 final_state.stress[1][1],
                 100.0 * off(&final_state),
