@@ -35,6 +35,24 @@ enum Cmd {
         seed: u64,
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_bench::Format,
+        /// Also time each phase of the cycle (forces, integration, checks, rebuilds).
+        #[arg(long)]
+        phases: bool,
+        /// Shake the packing: add a velocity field of this amplitude and contact damping, so
+        /// that contacts slide and the neighbour list rebuilds while timed.
+        #[arg(long, default_value_t = 0.0)]
+        shake: f64,
+        /// Write the prepared packing to FILE as a LAMMPS data file (atom_style sphere),
+        /// before timing it (scripts/lammps-compare.sh times LAMMPS on it).
+        #[arg(long, value_name = "FILE")]
+        write_lammps: Option<PathBuf>,
+        /// Instead, time each optional feature of a 1000-disc flexible-boundary scene against
+        /// the bare kernel (C cycles per scene and round; docs/performance.md).
+        #[arg(long)]
+        feature_costs: bool,
+        /// Rounds of --feature-costs (scenes interleaved in each round).
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
     },
     /// Validate a campaign file and list the jobs it expands to.
     Check {
@@ -302,8 +320,12 @@ fn main() -> std::process::ExitCode {
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.cmd {
-        Cmd::Bench { discs, cycles, threads, seed, format } => {
-            cmd_bench::run(discs, cycles, threads, seed, format)
+        Cmd::Bench { discs, cycles, threads, seed, format, phases, shake, write_lammps, feature_costs, rounds } => {
+            if feature_costs {
+                cmd_bench::feature_costs(cycles, rounds, seed, format)
+            } else {
+                cmd_bench::run(discs, cycles, threads, seed, format, cmd_bench::Options { phases, shake, write_lammps: write_lammps.as_deref() })
+            }
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
         Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, pool, retry_failed, slurm, fidelity } => {
@@ -313,7 +335,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             if pool.workers.is_some() || pool.lease_secs.is_some() {
                 anyhow::bail!("--workers and --lease-secs apply to local runs (Slurm runs one task per job)");
             }
-            cmd_slurm::run(&campaign, &db, &slurm, pool.checkpoint_secs, retry_failed)
+            cmd_slurm::run(&campaign, &db, &slurm, pool.checkpoint_secs, retry_failed, &PhysicsExecutor)
         }
         Cmd::Run { campaign, db, pool, fidelity, retry_failed, slurm, .. } => {
             if slurm.is_set() {
@@ -322,15 +344,15 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             cmd_campaign::run(&campaign, &db, &pool, fidelity, retry_failed, Arc::new(PhysicsExecutor))
         }
         Cmd::Daemon { db, pool } => cmd_campaign::daemon(&db, &pool, Arc::new(PhysicsExecutor)),
-        Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format),
+        Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format, &PhysicsExecutor),
         Cmd::Submit { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, slurm } => {
-            cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs)
+            cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs, &PhysicsExecutor)
         }
         Cmd::Submit { campaign, db, checkpoint_secs, slurm, .. } => {
             if slurm.is_set() || checkpoint_secs.is_some() {
                 anyhow::bail!("--checkpoint-secs and the Slurm options need `--backend slurm` (a daemon takes its own --checkpoint-secs)");
             }
-            cmd_campaign::submit(&campaign, &db)
+            cmd_campaign::submit(&campaign, &db, &PhysicsExecutor)
         }
         Cmd::Worker { run_dir, job, checkpoint_secs, slurm_task } => {
             cmd_slurm::worker(&run_dir, &job, checkpoint_secs, slurm_task, Arc::new(PhysicsExecutor))

@@ -14,8 +14,9 @@
 //! Determinism: the whole test state (`TestRun`: world, apparatus, stage position, pending
 //! events) plus the extracts kept for the summary is the checkpoint; the test does not depend
 //! on how its cycles are sliced, so a resumed job equals an uninterrupted one bit for bit.
-//! Sample preparation is checkpointed the same way (a [`Preparation`] in progress), so a kill
-//! during it loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
+//! Sample preparation is checkpointed the same way (its frictionless stages, a
+//! [`Compacting`], or its friction stages, a [`Finishing`], in progress), so a kill during it
+//! loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
 //!
 //! Progress (`disco status`): phase `preparing` counts the preparation's cycles (its total is
 //! not known in advance: stages end on conditions), phase `loading` counts the test's cycles
@@ -25,18 +26,20 @@ use serde::{Deserialize, Serialize};
 
 use disco_dem::apparatus::measure::{Measurement, contact_vectors};
 use disco_dem::apparatus::control::BoundaryMotion;
-use disco_dem::prep::sample::{self, Preparation, Sample};
+use disco_dem::prep::sample::{self, Compacting, Finishing, Frictionless, Sample};
 use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
 use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
 use disco_dem::apparatus::control::Control;
 use disco_dem::prep::sizes;
+use disco_dem::engine::stability::{self, Refusal};
+use disco_dem::{Domain, World};
 use disco_fabric::ContactVector;
 
-use crate::executor::{Executor, JobError, JobSink, Phase};
+use crate::executor::{CheckError, Executor, JobError, JobSink, MakeSample, Phase};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
-use crate::spec::{Fidelity, JobSpec, StageSpec};
+use crate::spec::{Fidelity, JobSpec, SAMPLE_FORMAT, StageSpec};
 use crate::summary::summarise;
 
 /// Cycles per slice between checks of `should_stop`/`wants_checkpoint`, for 1000 discs or
@@ -55,6 +58,12 @@ const LOADING_DAMPING: f64 = 0.03;
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// Stage cycle cap when the campaign gives none.
 const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
+/// Most extracts one job may store, counted up to each stage's cycle cap: the executor keeps
+/// them for the summary and in every checkpoint (~0.7 kB each in memory, ~0.4 kB in a
+/// checkpoint), so a million is 0.7 GB.
+const MAX_EXTRACTS: u64 = 1_000_000;
+/// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
+const MAX_HISTOGRAM_ROWS: u64 = 50_000_000;
 
 /// What a fidelity level means.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,18 +98,27 @@ struct State {
     cycles_total: u64,
 }
 
-/// A checkpoint's payload: the preparation of the job's sample in progress, or the test.
+/// A checkpoint's payload: the preparation of the job's sample in progress (its frictionless
+/// stages, or its friction stages), or the test.
 #[derive(Deserialize)]
 enum Saved {
-    Preparing(Box<Preparation>),
+    Compacting(Box<Compacting>),
+    Finishing(Box<Finishing>),
     Loading(Box<State>),
 }
 
 /// [`Saved`] by reference, for writing (the same encoding).
 #[derive(Serialize)]
 enum SavedRef<'a> {
-    Preparing(&'a Preparation),
+    Compacting(&'a Compacting),
+    Finishing(&'a Finishing),
     Loading(&'a State),
+}
+
+/// Where a checkpointed preparation resumes.
+enum Resume {
+    Compacting(Compacting),
+    Finishing(Finishing),
 }
 
 fn save(s: SavedRef<'_>) -> Result<Vec<u8>, JobError> {
@@ -153,63 +171,139 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 }
 
 /// Prepared sample of a job, shared through the store by jobs with the same
-/// [`JobSpec::sample_key`]: made in slices between which it checkpoints (resuming `resume`, a
-/// preparation checkpointed before) and stops when asked. A stored sample that does not decode
-/// is made again and replaced.
-fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Preparation>) -> Result<Sample, JobError> {
+/// [`JobSpec::sample_key`], made in two parts as `disco_dem` makes it: the frictionless
+/// stages, which depend on neither μ nor K0 (most of a preparation's cycles), are stored on
+/// their own and shared more widely, by every job whose sample differs only in those; the
+/// friction stages finish the job's sample from them. Each part runs in slices between which
+/// it checkpoints (resuming `resume`, a part checkpointed before) and stops when asked. A
+/// stored sample or frictionless state that does not decode is made again and replaced.
+fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = job.sample_key();
+    let base_key = format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16));
     let slice = slice_for(spec.sizes.iter().map(|s| s.1).sum());
-    let mut resume = resume;
-    let mut make = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
+    let (mut compacting, mut finishing) = match resume {
+        Some(Resume::Compacting(c)) => (Some(c), None),
+        Some(Resume::Finishing(f)) => (None, Some(f)),
+        None => (None, None),
+    };
+    let mut make_base = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
         let t = std::time::Instant::now();
-        let mut p = match resume.take() {
-            Some(p) => {
-                tracing::info!(cycle = p.cycle(), "sample preparation resumed from its checkpoint");
-                p
+        let mut c = match compacting.take() {
+            Some(c) => {
+                tracing::info!(cycle = c.cycle(), "frictionless stages of the sample resumed from their checkpoint");
+                c
             }
             None => {
                 sink.phase(Phase::Preparing, "placing discs");
                 let stop = || sink.should_stop();
-                match Preparation::new_until(&spec, &stop).map_err(fatal)? {
-                    Some(p) => p,
+                match Compacting::new_until(&spec, &stop).map_err(fatal)? {
+                    Some(c) => c,
                     None => return Err(JobError::Interrupted),
                 }
             }
         };
-        let c0 = p.cycle();
-        loop {
-            sink.phase(Phase::Preparing, &p.stage());
-            let cycle = p.cycle();
-            if sink.should_stop() {
-                sink.checkpoint(cycle, save(SavedRef::Preparing(&p))?)?;
-                return Err(JobError::Interrupted);
-            }
-            if sink.wants_checkpoint(cycle) {
-                sink.checkpoint(cycle, save(SavedRef::Preparing(&p))?)?;
-            }
-            if let Some(s) = p.advance(slice).map_err(fatal)? {
-                tracing::info!(
-                    e0 = s.report.e0,
-                    gamma0 = s.report.gamma0,
-                    core_stress_ratio = s.report.core_stress_ratio,
-                    stage_cycles = ?s.report.stage_cycles,
-                    cycles = s.world.cycle() - c0,
-                    wall_s = t.elapsed().as_secs_f64(),
-                    "prepared sample"
-                );
-                return postcard::to_stdvec(&s).map_err(fatal);
-            }
-            sink.progress(p.cycle(), 0);
-        }
+        let f = in_slices(sink, &mut c, slice)?;
+        tracing::info!(stage_cycles = ?f.stage_cycles, wall_s = t.elapsed().as_secs_f64(), "frictionless stages of the sample");
+        postcard::to_stdvec(&f).map_err(fatal)
     };
-    let bytes = sink.sample(&key, &mut make)?;
+    let mut make = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
+        let t = std::time::Instant::now();
+        let mut f = match finishing.take() {
+            Some(f) => {
+                tracing::info!(cycle = f.cycle(), "friction stages of the sample resumed from their checkpoint");
+                f
+            }
+            None => Finishing::new(&spec, stored(sink, &base_key, &mut make_base)?).map_err(fatal)?,
+        };
+        let c0 = f.cycle();
+        let s = in_slices(sink, &mut f, slice)?;
+        tracing::info!(
+            e0 = s.report.e0,
+            gamma0 = s.report.gamma0,
+            core_stress_ratio = s.report.core_stress_ratio,
+            stage_cycles = ?s.report.stage_cycles,
+            cycles = s.world.cycle() - c0,
+            wall_s = t.elapsed().as_secs_f64(),
+            "prepared sample"
+        );
+        postcard::to_stdvec(&s).map_err(fatal)
+    };
+    stored(sink, &key, &mut make)
+}
+
+/// What the store holds under `key` (made by `make` if nothing is), decoded; made again and
+/// replaced if it does not decode (a stale blob of an older build).
+fn stored<T: serde::de::DeserializeOwned>(sink: &mut dyn JobSink, key: &str, make: &mut MakeSample<'_>) -> Result<T, JobError> {
+    let bytes = sink.sample(key, make)?;
     match postcard::from_bytes(&bytes) {
-        Ok(s) => Ok(s),
+        Ok(t) => Ok(t),
         Err(e) => {
-            let bytes = sink.remake_sample(&key, &e.to_string(), &mut make)?;
-            postcard::from_bytes(&bytes).map_err(|e| fatal(format!("the prepared sample does not decode: {e}")))
+            let bytes = sink.remake_sample(key, &e.to_string(), make)?;
+            postcard::from_bytes(&bytes).map_err(|e| fatal(format!("the prepared sample `{key}` does not decode: {e}")))
         }
+    }
+}
+
+/// One part of a sample preparation as the executor runs it.
+trait Part {
+    type Made;
+    fn cycle(&self) -> u64;
+    fn stage(&self) -> String;
+    fn saved(&self) -> SavedRef<'_>;
+    fn advance(&mut self, cycles: u64) -> Result<Option<Self::Made>, sample::SampleError>;
+}
+
+impl Part for Compacting {
+    type Made = Frictionless;
+    fn cycle(&self) -> u64 {
+        Compacting::cycle(self)
+    }
+    fn stage(&self) -> String {
+        Compacting::stage(self)
+    }
+    fn saved(&self) -> SavedRef<'_> {
+        SavedRef::Compacting(self)
+    }
+    fn advance(&mut self, cycles: u64) -> Result<Option<Frictionless>, sample::SampleError> {
+        Compacting::advance(self, cycles)
+    }
+}
+
+impl Part for Finishing {
+    type Made = Sample;
+    fn cycle(&self) -> u64 {
+        Finishing::cycle(self)
+    }
+    fn stage(&self) -> String {
+        Finishing::stage(self)
+    }
+    fn saved(&self) -> SavedRef<'_> {
+        SavedRef::Finishing(self)
+    }
+    fn advance(&mut self, cycles: u64) -> Result<Option<Sample>, sample::SampleError> {
+        Finishing::advance(self, cycles)
+    }
+}
+
+/// Run a part of the preparation to its end, `slice` cycles at a time: between slices it
+/// reports its stage and cycles, checkpoints when the sink wants one, and stops (after a
+/// checkpoint) when asked.
+fn in_slices<P: Part>(sink: &mut dyn JobSink, p: &mut P, slice: u64) -> Result<P::Made, JobError> {
+    loop {
+        sink.phase(Phase::Preparing, &p.stage());
+        let cycle = p.cycle();
+        if sink.should_stop() {
+            sink.checkpoint(cycle, save(p.saved())?)?;
+            return Err(JobError::Interrupted);
+        }
+        if sink.wants_checkpoint(cycle) {
+            sink.checkpoint(cycle, save(p.saved())?)?;
+        }
+        if let Some(made) = p.advance(slice).map_err(fatal)? {
+            return Ok(made);
+        }
+        sink.progress(p.cycle(), 0);
     }
 }
 
@@ -309,23 +403,31 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
     by.min().unwrap_or(20_000).min(st.max_cycles)
 }
 
-fn new_state(job: &JobSpec, sink: &mut dyn JobSink, prep: Option<Preparation>) -> Result<State, JobError> {
-    if job.stages.is_empty() {
-        return Err(fatal("the job has no stages"));
-    }
-    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink, prep)?;
-    world.set_friction(job.material.mu);
-    world.set_cohesion(job.material.cohesion);
-    world.set_contact_damping(job.material.beta.unwrap_or(0.0));
+/// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
+/// dem stages of its load path, validated.
+fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
     world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
     let (crit, _) = world.critical_time_step();
     let dt_standard = FRAC_STANDARD * crit;
     let dt = world.params().dt;
-    let mut stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
-    for s in &mut stages {
+    let stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
+    for s in &stages {
         // dt-dependent quantities were computed with the world's Δt; per-time rates too.
         s.validate().map_err(fatal)?;
     }
+    Ok(stages)
+}
+
+fn new_state(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> Result<State, JobError> {
+    if job.stages.is_empty() {
+        return Err(fatal("the job has no stages"));
+    }
+    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink, resume)?;
+    world.set_friction(job.material.mu);
+    world.set_cohesion(job.material.cohesion);
+    world.set_contact_damping(job.material.beta.unwrap_or(0.0));
+    let stages = stages_for(job, &mut world)?;
+    let dt = world.params().dt;
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
@@ -337,7 +439,9 @@ fn opt(x: f64) -> Option<f64> {
 }
 
 /// One extract row and its histogram from a measurement and the contacts it was taken on.
-fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<Histogram>) {
+/// What the runner stores for one extract: the measurement's row with the fabric and
+/// force-anisotropy analysis of its contact vectors, and the histograms.
+pub fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec<Histogram>) {
     let mut e = Extract {
         cycle: m.cycle,
         stage: m.stage as u32,
@@ -444,6 +548,79 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
 }
 
 impl Executor for PhysicsExecutor {
+    /// The job's settings against their stability ranges ([`stability`]) at the job's own
+    /// time step, with the conversions `execute` uses; then the sample and the stages on a
+    /// world of the sample's disc types, validated as `execute` validates them; and the
+    /// number of extracts the job can store. Nothing is prepared or run.
+    fn check(&self, job: &JobSpec) -> Result<(), CheckError> {
+        let at = |stage: Option<usize>, setting: &'static str| move |r: Refusal| CheckError { stage, setting: Some(setting), reason: r.reason };
+        let named = |r: Refusal| CheckError { stage: None, setting: Some(r.setting), reason: r.reason };
+        if job.stages.is_empty() {
+            return Err(CheckError::job("the job has no stages"));
+        }
+        let m = &job.material;
+        let density = m.density.unwrap_or(DENSITY);
+        stability::stiffness(m.kn_r, density).map_err(named)?;
+        stability::friction(m.mu).map_err(named)?;
+        stability::confining_stress(job.sample.sigma_n, m.kn_r, density).map_err(named)?;
+        stability::k0(job.sample.k0).map_err(named)?;
+        let sizes = sizes_of(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let n: usize = sizes.iter().map(|s| s.1).sum();
+        let counted = if job.sample.discs.is_some() { "discs" } else { "sample" };
+        stability::disc_count(n).map_err(at(None, counted))?;
+        let (r_min, r_max) = sizes.iter().fold((f64::MAX, 0.0f64), |(a, b), s| (a.min(s.0), b.max(s.0)));
+        stability::radius_ratio(r_min, r_max).map_err(at(None, "radii"))?;
+        let spec = sample_spec(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
+        let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
+        let (crit, _) = world.critical_time_step();
+        let plan = FidelityPlan::of(job.fidelity);
+        stability::contact_damping(m.beta.unwrap_or(0.0), crit, plan.frac).map_err(named)?;
+        stability::time_step_fraction(plan.frac).map_err(named)?;
+        stability::global_damping(LOADING_DAMPING, plan.frac, Relax::default().damping_factor).map_err(named)?;
+        let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;
+        let dt = world.params().dt;
+        let (mut extracts, bins) = (0u64, u64::from(job.extract.bins.max(1)));
+        for (k, st) in stages.iter().enumerate() {
+            let c = &st.control;
+            let gain = c.gain * dt;
+            if !c.servos.is_empty() {
+                let normal: Vec<f64> = c.servos.iter().filter(|s| s.component.is_normal()).map(|s| s.target.abs()).collect();
+                let sigma = if normal.is_empty() { job.sample.sigma_n.abs() } else { normal.iter().sum::<f64>() / normal.len() as f64 };
+                stability::servo_gain(gain, sigma, m.kn_r).map_err(at(Some(k), "gain"))?;
+            }
+            let r = c.rate;
+            let (key, rate) = [("e11", r[0][0]), ("e22", r[1][1]), ("e12", r[0][1])]
+                .into_iter()
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .expect("three components");
+            let servo_gain = (!c.servos.is_empty()).then_some(gain);
+            stability::loading_rate(rate * dt, servo_gain).map_err(at(Some(k), key))?;
+            if !c.servos.is_empty() {
+                stability::boundary_response(job.sample.sigma_n, m.kn_r, plan.frac, rate * dt, n).map_err(at(Some(k), key))?;
+            }
+            // Its cycle cap (or a cycle count that ends it) bounds what a stage can store,
+            // whatever else ends it.
+            let longest = st.until.iter().filter_map(|u| if let EndCondition::Cycles(n) = u { Some(*n) } else { None }).fold(st.max_cycles, u64::min);
+            let stored = longest / st.extract_every.max(1) + 1;
+            extracts = extracts.saturating_add(stored);
+            if extracts > MAX_EXTRACTS || extracts.saturating_mul(bins) > MAX_HISTOGRAM_ROWS {
+                return Err(CheckError {
+                    stage: Some(k),
+                    setting: Some("extract_every"),
+                    reason: format!(
+                        "the job could store {extracts} extracts ({} histogram rows at {bins} bins) by stage `{}` (an extract every \
+                         {} cycles for up to {longest} cycles): more than {MAX_EXTRACTS} extracts or {MAX_HISTOGRAM_ROWS} rows; extract \
+                         less often, or give the stage a `max_cycles`",
+                        extracts.saturating_mul(bins),
+                        st.name,
+                        st.extract_every
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
         let bins = (job.extract.bins as usize).max(1);
         let saved = match resume {
@@ -456,11 +633,12 @@ impl Executor for PhysicsExecutor {
                 *s
             }
             prep => {
-                let prep = match prep {
-                    Some(Saved::Preparing(p)) => Some(*p),
+                let resume = match prep {
+                    Some(Saved::Compacting(c)) => Some(Resume::Compacting(*c)),
+                    Some(Saved::Finishing(f)) => Some(Resume::Finishing(*f)),
                     _ => None,
                 };
-                let s = new_state(job, sink, prep)?;
+                let s = new_state(job, sink, resume)?;
                 sink.stage(StageEvent {
                     index: 0,
                     name: stage_name(&s.run, 0),
@@ -489,7 +667,16 @@ impl Executor for PhysicsExecutor {
             if sink.wants_checkpoint(cycle) {
                 sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
             }
-            let ev = st.run.advance(slice).map_err(fatal)?;
+            // The engine names the cause and the (test's) cycle; the job's stage is said here.
+            let ev = st.run.advance(slice).map_err(|e| {
+                let k = st.run.stage;
+                fatal(format!(
+                    "stage {} '{}', {} cycles into it: {e}",
+                    k + 1,
+                    stage_name(&st.run, k),
+                    st.run.cycle().saturating_sub(st.stage_start)
+                ))
+            })?;
             match ev {
                 Event::Progress => {}
                 Event::Extract(m) => {
@@ -511,6 +698,15 @@ impl Executor for PhysicsExecutor {
                 }
                 Event::StageDone { stage, reason } => {
                     let now = st.run.cycle();
+                    if reason == EndReason::CycleLimit && job.stages.get(stage).is_some_and(|s| s.end.max_cycles.is_none()) {
+                        // The user gave no cap, so this is not an end they asked for.
+                        let eps = st.extracts.last().and_then(|e| e.eps_t).unwrap_or(f64::NAN);
+                        return Err(fatal(format!(
+                            "cycle {now}: stage '{}' ran into the cap of {DEFAULT_MAX_CYCLES} cycles (no `max_cycles` given) \
+                             before its end condition, at εt = {eps:.4}: the loading does not progress",
+                            stage_name(&st.run, stage)
+                        )));
+                    }
                     // The state is still that of the stage's last extract.
                     if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
                         sink.snapshot(Snapshot::capture(&st.run, now, stage as u32));

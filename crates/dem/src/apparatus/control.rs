@@ -137,6 +137,12 @@ impl ActiveControl {
 
     /// Relative error of every servo against its *final* target, max over servos (0 if none).
     pub fn final_error(&self, stress: &Tensor) -> f64 {
+        self.worst(stress).map_or(0.0, |w| w.3)
+    }
+
+    /// The servo component furthest from its final target: (component, target, measured,
+    /// relative error), normalised as in [`ActiveControl::final_error`].
+    pub fn worst(&self, stress: &Tensor) -> Option<(crate::apparatus::servo::Component, f64, f64, f64)> {
         let sn = 0.5 * (stress[0][0] + stress[1][1]);
         let reference = self.control.normal_reference().unwrap_or(sn.abs());
         self.control
@@ -144,9 +150,10 @@ impl ActiveControl {
             .iter()
             .map(|s| {
                 let norm = if s.target.abs() > 0.0 { s.target.abs() } else { reference };
-                (s.component.of(stress) - s.target).abs() / norm
+                let m = s.component.of(stress);
+                (s.component, s.target, m, (m - s.target).abs() / norm)
             })
-            .fold(0.0, f64::max)
+            .max_by(|a, b| a.3.total_cmp(&b.3))
     }
 
     /// True once every ramp has reached its final target.

@@ -46,7 +46,7 @@ use crate::engine::health::DemError;
 use crate::engine::material::DiscType;
 use crate::apparatus::servo::{Component, Servo, suggested_gain};
 use crate::apparatus::stage::{EndCondition, Relax, Stage};
-use crate::apparatus::test::{Event, TestError, TestRun};
+use crate::apparatus::test::{EndReason, Event, TestError, TestRun};
 use crate::engine::world::World;
 
 #[derive(Debug, Clone, Error, PartialEq)]
@@ -111,7 +111,7 @@ impl SampleSpec {
             return bad("a sample needs at least 3 discs".into());
         }
         if let Some(r) = self.sizes.iter().find(|s| !(s.0 > 0.0 && s.0.is_finite())) {
-            return bad(format!("radius must be > 0, got {}", r.0));
+            return bad(format!("radius must be a finite number > 0, got {}", r.0));
         }
         if !(self.sigma_n < 0.0 && self.sigma_n.is_finite()) {
             return bad(format!("confining stress σn must be compressive (< 0), got {}", self.sigma_n));
@@ -478,13 +478,49 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     ]
 }
 
-/// Make a dense sample (steps 1–3) in one call: [`Preparation`] run to its end. Fails if the
-/// mode-1 approach never reaches its stress; later stages that hit their cycle limit are
-/// reported in [`SampleReport::stage_ends`].
+/// A sample after its frictionless stages (placement, pre-compaction, mode 1 and the
+/// hydrostatic servo, all with μ = 0): what every sample of the same [`SampleSpec::frictionless_key`]
+/// shares, whatever its friction and K0. [`finish`] makes the sample from it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Frictionless {
+    pub world: World,
+    pub apparatus: Apparatus,
+    pub solid_fraction_geometric: f64,
+    pub stage_cycles: Vec<u64>,
+    pub stage_ends: Vec<EndReason>,
+}
+
+impl SampleSpec {
+    /// The spec with what only the friction stages use (μ, K0) left out, as text (`{:?}`
+    /// writes every f64 exactly): equal keys, equal [`Frictionless`] states.
+    pub fn frictionless_key(&self) -> String {
+        format!("{:?}", SampleSpec { mu: 0.0, k0: 1.0, ..self.clone() })
+    }
+}
+
+/// Make a dense sample (steps 1–3): [`compact_frictionless`] then [`finish`].
 pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
-    let mut p = Preparation::new(spec)?;
+    finish(spec, compact_frictionless(spec)?)
+}
+
+/// Steps 1 and 2 and the frictionless stages of step 3 in one call: a [`Compacting`] run to
+/// its end. Fails if the mode-1 approach never reaches its stress; the hydrostatic stage may
+/// end at its cycle limit (the report shows it).
+pub fn compact_frictionless(spec: &SampleSpec) -> Result<Frictionless, SampleError> {
+    let mut c = Compacting::new(spec)?;
     loop {
-        if let Some(s) = p.advance(u64::MAX)? {
+        if let Some(f) = c.advance(u64::MAX)? {
+            return Ok(f);
+        }
+    }
+}
+
+/// The friction stages of step 3 from a [`Frictionless`] state made with the same
+/// [`SampleSpec::frictionless_key`], in one call: a [`Finishing`] run to its end.
+pub fn finish(spec: &SampleSpec, base: Frictionless) -> Result<Sample, SampleError> {
+    let mut f = Finishing::new(spec, base)?;
+    loop {
+        if let Some(s) = f.advance(u64::MAX)? {
             return Ok(s);
         }
     }
@@ -493,38 +529,52 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
 /// Re-runs of the last two compaction stages when the relaxed stress is off its target.
 const MAX_ROUNDS: u32 = 4;
 
-/// A sample preparation in progress (step 3 onwards), as a resumable state machine: a runner
-/// advances it a slice of cycles at a time, checkpoints it (it is serde-serialisable) and
-/// stops between slices. Like [`TestRun`], nothing depends on how the cycles are sliced, so a
-/// preparation stopped, stored and restored gives the bit-identical [`Sample`] of
-/// [`prepare`].
+/// One step of a preparation's test run within a budget of cycles, which it reduces by the
+/// cycles run. Like [`TestRun::advance`], nothing depends on how the cycles are sliced.
+fn step(run: &mut TestRun, budget: &mut u64) -> Result<Event, SampleError> {
+    let before = run.cycle();
+    let ev = run.advance(*budget)?;
+    *budget = budget.saturating_sub(run.cycle() - before);
+    Ok(ev)
+}
+
+/// `"k/n name"` of a run's current stage, counted among the preparation's `n` stages from
+/// `first` (the two parts of a preparation are two test runs).
+fn stage_label(run: &TestRun, first: usize, n: usize) -> String {
+    let k = run.stage.min(run.stages.len().saturating_sub(1));
+    let name = run.stages.get(k).map_or("", |s| s.name.as_str());
+    format!("{}/{n} {name}", first + k + 1)
+}
+
+/// The frictionless stages in progress ([`compact_frictionless`] as a resumable state
+/// machine): a runner advances it a slice of cycles at a time, checkpoints it (it is
+/// serde-serialisable) and stops between slices. Nothing depends on the slicing, so a run
+/// stopped, stored and restored gives the bit-identical [`Frictionless`] state.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Preparation {
-    spec: SampleSpec,
+pub struct Compacting {
     run: TestRun,
-    /// 0: the compaction stages; k ≥ 1: the k-th re-run of the last two (at most
-    /// [`MAX_ROUNDS`]).
-    round: u32,
     names: Vec<String>,
+    /// The mode-1 stage's cycle cap as the spec states it (for its error).
+    max_cycles: u64,
     solid_fraction_geometric: f64,
     stage_cycles: Vec<u64>,
-    stage_ends: Vec<crate::apparatus::test::EndReason>,
-    /// The latest measurement (the sample's final state once the last round ends).
+    stage_ends: Vec<EndReason>,
+    /// The latest measurement (for the error of a mode-1 stage that does not converge).
     last: Option<Measurement>,
-    /// The last round has ended: [`Preparation::advance`] only hands out the sample.
+    /// Both stages have ended: [`Compacting::advance`] only hands out the state.
     complete: bool,
 }
 
-impl Preparation {
+impl Compacting {
     /// Placement and geometric pre-compaction (steps 1–2, 0.2 s for 1000 discs), and the
-    /// compaction test ready to run.
-    pub fn new(spec: &SampleSpec) -> Result<Preparation, SampleError> {
-        Preparation::new_until(spec, &|| false).map(|p| p.expect("never stopped"))
+    /// frictionless stages ready to run.
+    pub fn new(spec: &SampleSpec) -> Result<Compacting, SampleError> {
+        Compacting::new_until(spec, &|| false).map(|c| c.expect("never stopped"))
     }
 
-    /// [`Preparation::new`], giving up (`Ok(None)`) as soon as `stop` says so (placement is
+    /// [`Compacting::new`], giving up (`Ok(None)`) as soon as `stop` says so (placement is
     /// not checkpointed: it is redone, identically, next time).
-    pub fn new_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Preparation>, SampleError> {
+    pub fn new_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Compacting>, SampleError> {
         let Some((pos, ty)) = place_until(spec, stop)? else { return Ok(None) };
         let mut w = World::new(spec.types(0.0), Domain::Open)?;
         // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
@@ -539,14 +589,14 @@ impl Preparation {
         let mut app = Apparatus::new(&mut w);
         let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
         app.refresh(&mut w);
-        let stages = compaction_stages(spec, w.params.dt);
+        let mut stages = compaction_stages(spec, w.params.dt);
+        stages.truncate(2);
         let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
         let run = TestRun::new(w, app, stages, vec![])?;
-        Ok(Some(Preparation {
-            spec: spec.clone(),
+        Ok(Some(Compacting {
             run,
-            round: 0,
             names,
+            max_cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
             solid_fraction_geometric,
             stage_cycles: Vec::new(),
             stage_ends: Vec::new(),
@@ -560,16 +610,98 @@ impl Preparation {
         self.run.cycle()
     }
 
-    /// Where the preparation is, for progress displays: `"2/4 hydrostatic servo (μ = 0)"`,
-    /// or `"re-compaction 1: equilibrium with friction"`.
+    /// Where the preparation is, for progress displays: `"2/4 hydrostatic servo (μ = 0)"`.
     pub fn stage(&self) -> String {
-        let k = self.run.stage.min(self.run.stages.len().saturating_sub(1));
-        let name = self.run.stages.get(k).map_or("", |s| s.name.as_str());
-        if self.round == 0 {
-            format!("{}/{} {name}", k + 1, self.names.len())
-        } else {
-            format!("re-compaction {}: {name}", self.round)
+        stage_label(&self.run, 0, 4)
+    }
+
+    /// Run at most `max_cycles` more cycles: `Some(state)` when the frictionless stages are
+    /// complete (later calls return it again), `None` when the budget ran out first.
+    pub fn advance(&mut self, max_cycles: u64) -> Result<Option<Frictionless>, SampleError> {
+        let mut budget = max_cycles;
+        while !self.complete && budget > 0 {
+            match step(&mut self.run, &mut budget)? {
+                Event::Progress => return Ok(None),
+                Event::Extract(m) => self.last = Some(*m),
+                Event::StageDone { stage, reason } => {
+                    self.stage_cycles.push(self.run.stage_cycles);
+                    self.stage_ends.push(reason);
+                    // The frictionless stage may stop at its cycle limit (the sample is then
+                    // less settled, which the report shows); the mode-1 approach must reach
+                    // its stress.
+                    if reason == EndReason::CycleLimit && stage == 0 {
+                        return Err(SampleError::NotConverged {
+                            stage: self.names[stage].clone(),
+                            cycles: self.max_cycles,
+                            what: self.last.as_ref().map_or(String::new(), |m| {
+                                format!(
+                                    "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
+                                    m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
+                                )
+                            }),
+                        });
+                    }
+                }
+                Event::Finished(_) => self.complete = true,
+            }
         }
+        Ok(self.complete.then(|| Frictionless {
+            world: self.run.world.clone(),
+            apparatus: self.run.apparatus.clone(),
+            solid_fraction_geometric: self.solid_fraction_geometric,
+            stage_cycles: self.stage_cycles.clone(),
+            stage_ends: self.stage_ends.clone(),
+        }))
+    }
+}
+
+/// The friction stages in progress ([`finish`] as a resumable state machine, like
+/// [`Compacting`]): the test's friction with servos on σ11, σ22 and σ12, then the
+/// relaxation, repeated while the relaxed stress is off its target.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Finishing {
+    spec: SampleSpec,
+    run: TestRun,
+    /// 0: the friction stages; k ≥ 1: the k-th re-run of them (at most [`MAX_ROUNDS`]).
+    round: u32,
+    solid_fraction_geometric: f64,
+    stage_cycles: Vec<u64>,
+    stage_ends: Vec<EndReason>,
+    /// The latest measurement (the sample's final state once the last round ends).
+    last: Option<Measurement>,
+    /// The last round has ended: [`Finishing::advance`] only hands out the sample.
+    complete: bool,
+}
+
+impl Finishing {
+    /// The friction stages ready to run on `base` (made with the same
+    /// [`SampleSpec::frictionless_key`] as `spec`).
+    pub fn new(spec: &SampleSpec, base: Frictionless) -> Result<Finishing, SampleError> {
+        let Frictionless { world, apparatus, solid_fraction_geometric, stage_cycles, stage_ends } = base;
+        let friction = compaction_stages(spec, world.params.dt).split_off(2);
+        let run = TestRun::new(world, apparatus, friction, vec![])?;
+        Ok(Finishing {
+            spec: spec.clone(),
+            run,
+            round: 0,
+            solid_fraction_geometric,
+            stage_cycles,
+            stage_ends,
+            last: None,
+            complete: false,
+        })
+    }
+
+    /// Cycles run so far (the frictionless stages' included).
+    pub fn cycle(&self) -> u64 {
+        self.run.cycle()
+    }
+
+    /// Where the preparation is, for progress displays: `"3/4 equilibrium with friction"`,
+    /// or `"re-compaction 1: 3/4 equilibrium with friction"`.
+    pub fn stage(&self) -> String {
+        let label = stage_label(&self.run, 2, 4);
+        if self.round == 0 { label } else { format!("re-compaction {}: {label}", self.round) }
     }
 
     /// Relative deviation of a measured stress from the spec's target.
@@ -581,38 +713,16 @@ impl Preparation {
     /// Run at most `max_cycles` more cycles: `Some(sample)` when the preparation is complete
     /// (later calls return it again), `None` when the budget ran out first.
     pub fn advance(&mut self, max_cycles: u64) -> Result<Option<Sample>, SampleError> {
-        if self.complete {
-            return self.finish().map(Some);
-        }
         let mut budget = max_cycles;
-        while budget > 0 {
-            let before = self.run.cycle();
-            let ev = self.run.advance(budget)?;
-            budget = budget.saturating_sub(self.run.cycle() - before);
-            match ev {
+        while !self.complete && budget > 0 {
+            match step(&mut self.run, &mut budget)? {
                 Event::Progress => return Ok(None),
                 Event::Extract(m) => self.last = Some(*m),
-                Event::StageDone { stage, reason } => {
+                Event::StageDone { reason, .. } => {
                     if self.round == 0 {
                         self.stage_cycles.push(self.run.stage_cycles);
                     }
                     self.stage_ends.push(reason);
-                    // The frictionless and friction stages may stop at their cycle limit (the
-                    // sample is then less settled, which the report shows); the mode-1
-                    // approach must reach its stress.
-                    if self.round == 0 && reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
-                        let spec = &self.spec;
-                        return Err(SampleError::NotConverged {
-                            stage: self.names[stage].clone(),
-                            cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
-                            what: self.last.as_ref().map_or(String::new(), |m| {
-                                format!(
-                                    "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
-                                    m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
-                                )
-                            }),
-                        });
-                    }
                 }
                 Event::Finished(_) => {
                     if self.round > 0 {
@@ -623,22 +733,21 @@ impl Preparation {
                     // the boundary is frozen (measured: 40% for 4000 discs). Servo and relax
                     // again until the relaxed stress is within 2% of the target.
                     if self.round < MAX_ROUNDS && self.off(last) >= 0.02 {
-                        let last_two = compaction_stages(&self.spec, self.run.world.params.dt).split_off(2);
+                        let again = compaction_stages(&self.spec, self.run.world.params.dt).split_off(2);
                         let (w, a) = (self.run.world.clone(), self.run.apparatus.clone());
-                        self.run = TestRun::new(w, a, last_two, vec![])?;
+                        self.run = TestRun::new(w, a, again, vec![])?;
                         self.round += 1;
-                        continue;
+                    } else {
+                        self.complete = true;
                     }
-                    self.complete = true;
-                    return self.finish().map(Some);
                 }
             }
         }
-        Ok(None)
+        if self.complete { self.sample().map(Some) } else { Ok(None) }
     }
 
     /// The prepared sample, once the last round has ended.
-    fn finish(&self) -> Result<Sample, SampleError> {
+    fn sample(&self) -> Result<Sample, SampleError> {
         let spec = &self.spec;
         let final_state = self.last.clone().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
         let (world, apparatus) = (self.run.world.clone(), self.run.apparatus.clone());
@@ -649,8 +758,9 @@ impl Preparation {
                 cycles: world.cycle,
                 what: format!(
                     "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after {MAX_ROUNDS} \
-                     re-compactions (out-of-balance ratio {:.2e}); a larger max_cycles or a smaller time-step \
-                     fraction may help",
+                     re-compactions (out-of-balance ratio {:.2e}): the packing does not hold its stress once the \
+                     boundary is frozen (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, \
+                     and |σn|/kn·r outside the range of `stability::confining_stress`)",
                     final_state.stress[0][0],
                     final_state.stress[1][1],
                     100.0 * self.off(&final_state),
@@ -683,25 +793,59 @@ impl Preparation {
 mod tests {
     use super::*;
 
-    /// A preparation advanced in small slices, serialised and restored between every one,
-    /// makes the bit-identical sample of an uninterrupted [`prepare`].
+    /// Serialised and restored between every slice, as a runner's checkpoints do.
+    fn restored<T: Serialize + serde::de::DeserializeOwned>(t: &T) -> T {
+        postcard::from_bytes(&postcard::to_stdvec(t).unwrap()).unwrap()
+    }
+
+    /// Both parts of a preparation advanced in small slices, serialised and restored between
+    /// every one, make the bit-identical frictionless state of [`compact_frictionless`] and
+    /// the bit-identical outcome of [`finish`] for two μ sharing that state: μ = 0.5 a
+    /// sample after a re-compaction round, μ = 0.1 the same refusal (its relaxed stress stays
+    /// 6% off).
     #[test]
-    fn a_sliced_and_restored_preparation_equals_prepare() {
+    fn a_sliced_and_restored_preparation_equals_compact_frictionless_and_finish() {
         let sizes = crate::prep::sizes::scaled(&crate::prep::sizes::named("thesis-1000").unwrap(), 60);
         let spec = SampleSpec::thesis(sizes, 0.5, 5);
-        let whole = prepare(&spec).unwrap();
-        let mut p = Preparation::new(&spec).unwrap();
+        let base = compact_frictionless(&spec).unwrap();
+        let mut c = Compacting::new(&spec).unwrap();
         let mut slices = 0;
-        let sliced = loop {
-            let bytes = postcard::to_stdvec(&p).unwrap();
-            p = postcard::from_bytes(&bytes).unwrap();
+        let sliced_base = loop {
+            c = restored(&c);
             slices += 1;
-            if let Some(s) = p.advance(7_919).unwrap() {
-                break s;
+            if let Some(f) = c.advance(7_919).unwrap() {
+                break f;
             }
         };
-        assert!(slices > 10, "the preparation was cut {slices} times");
-        assert_eq!(postcard::to_stdvec(&sliced).unwrap(), postcard::to_stdvec(&whole).unwrap());
-        assert_eq!(p.advance(1).unwrap().map(|s| s.world.cycle), Some(whole.world.cycle), "done stays done");
+        assert!(slices > 5, "the frictionless stages were cut {slices} times");
+        assert_eq!(postcard::to_stdvec(&sliced_base).unwrap(), postcard::to_stdvec(&base).unwrap());
+        assert_eq!(c.advance(1).unwrap().map(|f| f.world.cycle), Some(base.world.cycle), "done stays done");
+        let bytes = |s: Result<Sample, SampleError>| s.map(|s| postcard::to_stdvec(&s).unwrap());
+        for mu in [0.5, 0.1] {
+            let spec = SampleSpec { mu, ..spec.clone() };
+            assert_eq!(spec.frictionless_key(), SampleSpec { mu: 0.5, ..spec.clone() }.frictionless_key());
+            let whole = finish(&spec, base.clone());
+            // The runner finishes from the stored (serialised) frictionless state.
+            let mut f = Finishing::new(&spec, restored(&sliced_base)).unwrap();
+            let mut slices = 0;
+            let sliced = loop {
+                f = restored(&f);
+                slices += 1;
+                match f.advance(3_001) {
+                    Ok(None) => {}
+                    Ok(Some(s)) => break Ok(s),
+                    Err(e) => break Err(e),
+                }
+            };
+            assert!(slices > 5, "μ = {mu}: the friction stages were cut {slices} times");
+            if mu == 0.5 {
+                let s = whole.as_ref().expect("μ = 0.5 makes a sample");
+                assert!(s.report.stage_cycles.len() > 4, "a re-compaction round ran: {:?}", s.report.stage_cycles);
+                assert_eq!(f.advance(1).unwrap().map(|s| s.world.cycle), Some(s.world.cycle), "done stays done");
+            } else {
+                assert!(matches!(whole, Err(SampleError::NotConverged { .. })), "μ = 0.1 is refused: {:?}", whole.as_ref().err());
+            }
+            assert_eq!(bytes(sliced), bytes(whole), "μ = {mu}");
+        }
     }
 }

@@ -98,6 +98,21 @@ pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
 pub(super) const EXTRACT_KEYS: &[(&str, &str)] =
     &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins"), ("snapshots", "snapshots")];
 
+/// Upper bounds of sizes a file can ask for, checked where they are written (before anything
+/// is allocated), with the reason.
+const MAXIMA: &[(&str, f64, &str)] = &[
+    (
+        "bins",
+        3600.0,
+        "every extract stores one histogram row per bin (3600 is 0.1° wide; the thesis used 36)",
+    ),
+    (
+        "cycles_scale",
+        1000.0,
+        "it multiplies every cycle count of the job (√(kn·r/3.75e10) is the usual choice: 3.16 for 3.75e11)",
+    ),
+];
+
 pub(super) fn kind_of(name: &str) -> Option<Kind> {
     PARAMS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
 }
@@ -144,12 +159,14 @@ pub(super) fn check_param(name: &str, v: &Value) -> Result<Value, String> {
                 Value::Float(f) => *f,
                 _ => return Err(format!("`{name}` must be a number, found {}", v.type_str())),
             };
-            let ok = x.is_finite()
-                && match rule {
-                    Rule::Positive => x > 0.0,
-                    Rule::NonNegative => x >= 0.0,
-                    Rule::Negative => x < 0.0,
-                };
+            if !x.is_finite() {
+                return Err(format!("`{name}` must be a finite number, found {x}"));
+            }
+            let ok = match rule {
+                Rule::Positive => x > 0.0,
+                Rule::NonNegative => x >= 0.0,
+                Rule::Negative => x < 0.0,
+            };
             if ok {
                 Ok(Value::Float(x))
             } else {
@@ -200,9 +217,27 @@ pub(super) fn snapshots_of(v: &Value) -> Result<Snapshots, String> {
     }
 }
 
+/// [`check_param`], then the parameter's upper bound ([`MAXIMA`]).
+fn check_bounded(name: &str, v: &Value) -> Result<Value, String> {
+    let nv = check_param(name, v)?;
+    let x = match &nv {
+        Value::Integer(i) => *i as f64,
+        Value::Float(f) => *f,
+        _ => return Ok(nv),
+    };
+    if name == "discs" && x > disco_dem::engine::stability::MAX_DISCS as f64 {
+        // The sample's own range owns the reason (memory and time of that many discs).
+        return disco_dem::engine::stability::disc_count(x as usize).map(|()| nv).map_err(|e| format!("`discs`: {}", e.reason));
+    }
+    match MAXIMA.iter().find(|(n, _, _)| *n == name) {
+        Some((_, max, why)) if x > *max => Err(format!("`{name}` must be ≤ {max}, found {x}: {why}")),
+        _ => Ok(nv),
+    }
+}
+
 pub(super) fn put(ctx: &Ctx, p: &mut Params, name: &str, v: &Spanned<Value>) -> Result<(), CampaignError> {
     let span = v.span();
-    let nv = check_param(name, v.get_ref()).map_err(|m| ctx.err(Some(span.clone()), m))?;
+    let nv = check_bounded(name, v.get_ref()).map_err(|m| ctx.err(Some(span.clone()), m))?;
     p.insert(name.to_string(), (nv, span));
     Ok(())
 }
@@ -251,7 +286,7 @@ pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusCla
             _ => return Err(e(format!("radii[{i}]: `r` (a number) is required"))),
         };
         if !(r > 0.0 && r.is_finite()) {
-            return Err(e(format!("radii[{i}]: radius must be > 0, found {r}")));
+            return Err(e(format!("radii[{i}]: radius must be a finite number > 0, found {r}")));
         }
         let n = match t.get("n") {
             Some(Value::Integer(n)) if *n > 0 && *n <= u32::MAX as i64 => *n as u32,
@@ -261,6 +296,13 @@ pub(super) fn parse_radii(ctx: &Ctx, v: &Spanned<Value>) -> Result<Vec<RadiusCla
     }
     if out.is_empty() {
         return Err(e("`radii` must not be empty".into()));
+    }
+    let total: u64 = out.iter().map(|c| u64::from(c.n)).sum();
+    if total > disco_dem::engine::stability::MAX_DISCS as u64 {
+        return Err(e(format!(
+            "`radii` add up to {total} discs: {}",
+            disco_dem::engine::stability::disc_count(total as usize).err().map(|e| e.reason).unwrap_or_default()
+        )));
     }
     Ok(out)
 }
