@@ -849,3 +849,195 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod oracle {
+    #![allow(unused_imports)]
+    use super::*;
+pub fn main_compact_frictionless(spec: &SampleSpec) -> Result<Frictionless, SampleError> {
+    let (pos, ty) = place(spec)?;
+    let mut w = World::new(spec.types(0.0), Domain::Open)?;
+    // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
+    let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
+    let mut perm: Vec<usize> = (0..pos.len()).collect();
+    perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
+    for &k in &perm {
+        w.add_disc(pos[k][0], pos[k][1], ty[k]);
+    }
+    w.set_time_step_fraction(spec.time_step_fraction)?;
+    w.set_global_damping(w.damping_of_fraction(spec.damping));
+    let mut app = Apparatus::new(&mut w);
+    let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
+    app.refresh(&mut w);
+    let mut stages = compaction_stages(spec, w.params.dt);
+    stages.truncate(2);
+    let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+    let mut run = TestRun::new(w, app, stages, vec![])?;
+    let mut stage_cycles = Vec::new();
+    let mut stage_ends = Vec::new();
+    let mut last = None;
+    loop {
+        match run.advance(u64::MAX)? {
+            Event::Extract(m) => last = Some(*m),
+            Event::StageDone { stage, reason } => {
+                stage_cycles.push(run.stage_cycles);
+                stage_ends.push(reason);
+                // The frictionless stage may stop at its cycle limit (the sample is then less
+                // settled, which the report shows); the mode-1 approach must reach its stress.
+                if reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
+                    let m = last.as_ref();
+                    return Err(SampleError::NotConverged {
+                        stage: names[stage].clone(),
+                        cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
+                        what: m.map_or(String::new(), |m| {
+                            format!(
+                                "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
+                                m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
+                            )
+                        }),
+                    });
+                }
+            }
+            Event::Finished(_) => break,
+            Event::Progress => {}
+        }
+    }
+    let TestRun { world, apparatus, .. } = run;
+    Ok(Frictionless { world, apparatus, solid_fraction_geometric, stage_cycles, stage_ends })
+}
+
+/// The friction stages of step 3 from a [`Frictionless`] state made with the same
+/// [`SampleSpec::frictionless_key`]: the test's friction with servos on σ11, σ22 and σ12,
+/// then the relaxation, repeated while the relaxed stress is off its target.
+pub fn main_finish(spec: &SampleSpec, base: Frictionless) -> Result<Sample, SampleError> {
+    let Frictionless { world, apparatus, solid_fraction_geometric, mut stage_cycles, mut stage_ends } = base;
+    let friction = compaction_stages(spec, world.params.dt).split_off(2);
+    let mut run = TestRun::new(world, apparatus, friction, vec![])?;
+    let mut last = None;
+    loop {
+        match run.advance(u64::MAX)? {
+            Event::Extract(m) => last = Some(*m),
+            Event::StageDone { reason, .. } => {
+                stage_cycles.push(run.stage_cycles);
+                stage_ends.push(reason);
+            }
+            Event::Finished(_) => break,
+            Event::Progress => {}
+        }
+    }
+    let mut final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+    let TestRun { mut world, mut apparatus, .. } = run;
+    // A sample still creeping when the friction stage ended loses stress when the boundary
+    // is frozen (measured: 40% for 4000 discs). Servo and relax again until the relaxed
+    // stress is within 2% of the target (at most 4 more rounds).
+    let last_two = compaction_stages(spec, world.params.dt).split_off(2);
+    let off = |m: &Measurement| {
+        (m.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0))
+            .abs()
+            .max((m.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs())
+            / spec.sigma_n.abs()
+    };
+    for _ in 0..4 {
+        if off(&final_state) < 0.02 {
+            break;
+        }
+        let mut rerun = TestRun::new(world, apparatus, last_two.clone(), vec![])?;
+        rerun.run_to_end(|e| {
+            if let Event::Extract(m) = e {
+                final_state = (**m).clone();
+            }
+            if let Event::StageDone { reason, .. } = e {
+                stage_ends.push(*reason);
+            }
+        })?;
+        stage_cycles.push(rerun.stage_cycles);
+        TestRun { world, apparatus, .. } = rerun;
+    }
+    // A sample that never reached its stress is not a sample of the test asked for: fail.
+    if off(&final_state) > 0.05 {
+        return Err(SampleError::NotConverged {
+            stage: "relaxation (boundary frozen)".into(),
+            cycles: world.cycle,
+            what: format!(
+                "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
+                 (out-of-balance ratio {:.2e}): the packing does not hold its stress once the boundary is frozen \
+                 (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, and |σn|/kn·r outside \
+                 the range of `stability::confining_stress`)",
+                final_state.stress[0][0],
+                final_state.stress[1][1],
+                100.0 * off(&final_state),
+                spec.sigma_n,
+                final_state.balance.ratio
+            ),
+        });
+    }
+    let p = packing(&world, &apparatus.boundary);
+    let b = &apparatus.boundary;
+    let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
+    let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
+    Ok(Sample {
+        report: SampleReport {
+            e0: p.void_ratio,
+            gamma0: p.gamma,
+            core_stress_ratio,
+            solid_fraction_geometric,
+            stage_cycles,
+            stage_ends,
+            final_state,
+        },
+        world,
+        apparatus,
+    })
+}
+
+    fn restored<T: Serialize + serde::de::DeserializeOwned>(t: &T) -> T {
+        postcard::from_bytes(&postcard::to_stdvec(t).unwrap()).unwrap()
+    }
+
+    fn sliced(spec: &SampleSpec, a: u64, b: u64) -> (Result<Frictionless, SampleError>, Option<Result<Sample, SampleError>>) {
+        let mut c = match Compacting::new(spec) { Ok(c) => c, Err(e) => return (Err(e), None) };
+        let base = loop {
+            c = restored(&c);
+            match c.advance(a) { Ok(Some(f)) => break f, Ok(None) => {}, Err(e) => return (Err(e), None) }
+        };
+        let mut f = match Finishing::new(spec, restored(&base)) { Ok(f) => f, Err(e) => return (Ok(base), Some(Err(e))) };
+        let s = loop {
+            f = restored(&f);
+            match f.advance(b) { Ok(Some(s)) => break Ok(s), Ok(None) => {}, Err(e) => break Err(e) }
+        };
+        (Ok(base), Some(s))
+    }
+
+    #[test]
+    fn oracle_sliced_equals_mains_functions() {
+        let mut cases = vec![];
+        for (n, mu, seed, k0) in [(40, 0.5, 1, 1.0), (60, 0.5, 5, 1.0), (60, 0.1, 5, 1.0), (150, 0.25, 2, 1.0), (150, 0.5, 3, 1.5), (400, 0.5, 7, 1.0), (40, 0.0, 9, 1.0), (100, 0.5, 11, 0.5), (30, 0.5, 4, 2.0)] {
+            let sizes = crate::prep::sizes::scaled(&crate::prep::sizes::named("thesis-1000").unwrap(), n);
+            cases.push(SampleSpec { k0, ..SampleSpec::thesis(sizes, mu, seed) });
+        }
+        for spec in &cases {
+            let mb = main_compact_frictionless(spec);
+            let ms = mb.clone().map(|b| main_finish(spec, restored(&b)));
+            let (sb, ss) = sliced(spec, 1_237, 997);
+            match (&mb, &sb) {
+                (Ok(x), Ok(y)) => assert_eq!(postcard::to_stdvec(x).unwrap(), postcard::to_stdvec(y).unwrap()),
+                (Err(x), Err(y)) => assert_eq!(x, y),
+                _ => panic!("base differs: {:?} vs {:?}", mb.as_ref().err(), sb.as_ref().err()),
+            }
+            let ms = ms.ok();
+            match (&ms, &ss) {
+                (Some(Ok(x)), Some(Ok(y))) => {
+                    assert_eq!(postcard::to_stdvec(x).unwrap(), postcard::to_stdvec(y).unwrap());
+                    eprintln!("n={} mu={} k0={} seed={}: equal; cycles {} stage_cycles {:?} bytes {}", spec.sizes.iter().map(|s| s.1).sum::<usize>(), spec.mu, spec.k0, spec.seed, x.world.cycle, x.report.stage_cycles, postcard::to_stdvec(x).unwrap().len());
+                }
+                (Some(Err(x)), Some(Err(y))) => { assert_eq!(x, y); eprintln!("n={} k0={}: both fail equally: {x}", spec.sizes.iter().map(|s| s.1).sum::<usize>(), spec.k0); }
+                (None, None) => eprintln!("base fails equally"),
+                _ => panic!("sample differs"),
+            }
+            // And the one-call wrappers equal main's too.
+            if let (Some(Ok(x)), Ok(s)) = (&ms, prepare(spec)) {
+                assert_eq!(postcard::to_stdvec(x).unwrap(), postcard::to_stdvec(&s).unwrap());
+            }
+        }
+    }
+}
