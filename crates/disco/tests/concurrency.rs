@@ -79,12 +79,13 @@ fn two_runs_and_two_daemons_at_once_run_each_job_once() {
 #[test]
 fn a_suspended_owner_loses_its_job_and_cannot_write_over_the_one_that_took_it() {
     let d = tempfile::tempdir().unwrap();
-    let c = campaign(d.path(), "lease", 200, 0.02, "0.5", "");
+    // 1000 discs: the preparation takes seconds (200 discs, half a second).
+    let c = campaign(d.path(), "lease", 1000, 0.004, "0.5", "");
     let want = reference(d.path(), &c).remove(0).1;
     let db = d.path().join("l.sqlite");
     ok(&["submit", s(&c), "--db", s(&db)]);
     let job = job_ids(&db).remove(0);
-    let args = ["daemon", "--db", s(&db), "--workers", "1", "--lease-secs", "2", "--checkpoint-secs", "0.5"];
+    let args = ["daemon", "--db", s(&db), "--workers", "1", "--lease-secs", "2", "--checkpoint-secs", "0.3"];
     let mut a = Proc::start(d.path(), "a", &args);
     // Suspended while it prepares the sample (it writes little then: a heartbeat every 0.5 s),
     // after a checkpoint of it.

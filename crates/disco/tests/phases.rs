@@ -62,18 +62,32 @@ fn status_shows_the_phase_and_progress_that_moves_in_every_phase() {
     assert!(table.lines().next().unwrap().contains("phase"), "{table}");
 }
 
-#[test]
-fn sigterm_during_sample_preparation_stops_at_once_and_the_resumed_job_equals_an_uninterrupted_one() {
+/// SIGTERM while the preparation is in `part` (its stage label starts with one of
+/// `stages`): the run stops at once, the job's own sample is not stored, and the job resumed
+/// from the checkpoint of that part equals an uninterrupted one.
+fn sigterm_during_preparation(name: &str, stages: &[&str], resumed: &str) {
     let d = tempfile::tempdir().unwrap();
-    let c = campaign(d.path(), "prep", 200, 0.01, "0.5", "");
+    // 1000 discs: each part of the preparation takes seconds (200 discs, half a second in all).
+    let c = campaign(d.path(), name, 1000, 0.004, "0.5", "");
     let want = reference(d.path(), &c).remove(0).1;
     let db = d.path().join("p.sqlite");
-    let mut run = Proc::start(d.path(), "run", &["run", s(&c), "--db", s(&db), "--workers", "1", "--checkpoint-secs", "0.3"]);
+    let mut run = Proc::start(d.path(), "run", &["run", s(&c), "--db", s(&db), "--workers", "1", "--checkpoint-secs", "0.2"]);
     let mut job = String::new();
-    wait_until("a checkpoint of the preparation", LIMIT, || {
+    let mut entered = None;
+    wait_until("a checkpoint of the preparation's part", LIMIT, || {
         assert!(run.running(), "{}", run.stderr());
         job = first_job(&db).unwrap_or_default();
-        !job.is_empty() && status(&db)[0]["phase"] == "preparing" && checkpoint_records(&db, &job).len() >= 2
+        if job.is_empty() {
+            return false;
+        }
+        let st = &status(&db)[0];
+        let here = st["phase"] == "preparing" && stages.iter().any(|p| st["stage"].as_str().unwrap_or("").starts_with(p));
+        if !here {
+            return false;
+        }
+        // A checkpoint newer than the cycle the part was first seen at, while still in it.
+        let entry = *entered.get_or_insert(st["cycle"].as_i64().unwrap_or(0));
+        checkpoint_records(&db, &job).first().is_some_and(|&c| c > entry)
     });
     let t0 = Instant::now();
     run.signal("TERM");
@@ -81,12 +95,26 @@ fn sigterm_during_sample_preparation_stops_at_once_and_the_resumed_job_equals_an
     let stop = t0.elapsed();
     assert!(stop < Duration::from_secs(3), "SIGTERM waited {stop:?} for the preparation");
     assert_eq!(statuses(&db), vec!["interrupted"]);
-    assert_eq!(sql_ints(&db, "SELECT COUNT(*) FROM samples")[0], 0, "stopped before the sample was made");
+    assert_eq!(
+        sql_ints(&db, "SELECT COUNT(*) FROM samples WHERE key NOT LIKE 'frictionless-%'")[0],
+        0,
+        "stopped before the job's sample was made"
+    );
     let mut again = Proc::start(d.path(), "again", &["run", s(&c), "--db", s(&db), "--workers", "1"]);
     assert!(again.wait(LIMIT).success(), "{}", again.stderr());
     let log = std::fs::read_to_string(side(&db, &format!("logs/{job}.log"))).unwrap();
-    assert!(log.contains("sample preparation resumed from its checkpoint"), "{log}");
+    assert!(log.contains(resumed), "{log}");
     assert_eq!(extracts(&db, &job), want, "resumed mid-preparation, bit-identical");
+}
+
+#[test]
+fn sigterm_during_sample_preparation_stops_at_once_and_the_resumed_job_equals_an_uninterrupted_one() {
+    sigterm_during_preparation("prep", &["1/4", "2/4"], "frictionless stages of the sample resumed from their checkpoint");
+}
+
+#[test]
+fn sigterm_during_the_friction_stages_of_a_preparation_stops_at_once_and_the_resumed_job_equals_an_uninterrupted_one() {
+    sigterm_during_preparation("fric", &["3/4", "4/4", "re-compaction"], "friction stages of the sample resumed from their checkpoint");
 }
 
 #[test]

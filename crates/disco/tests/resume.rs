@@ -96,16 +96,16 @@ fn a_stored_sample_that_does_not_decode_is_made_again_and_replaced() {
     let c = campaign(d.path(), "first", 60, 0.01, "0.5", "");
     let db = d.path().join("s.sqlite");
     ok(&["run", s(&c), "--db", s(&db), "--workers", "1"]);
-    let good = sql_ints(&db, "SELECT length(data) FROM samples");
-    assert_eq!(good.len(), 1);
-    // A stale blob under the same key (written by a build with another layout).
+    let good = sql_ints(&db, "SELECT length(data) FROM samples ORDER BY key");
+    assert_eq!(good.len(), 2, "the job's sample and its frictionless stages");
+    // Stale blobs under the same keys (written by a build with another layout).
     sql(&db, &["UPDATE samples SET data = x'0102030405'"]);
     // A second job on the same sample (only its length of test differs).
     let c2 = campaign(d.path(), "second", 60, 0.012, "0.5", "");
     let want = reference(d.path(), &c2).remove(0).1;
     let out = ok(&["run", s(&c2), "--db", s(&db), "--workers", "1"]);
     assert_eq!(statuses(&db), vec!["done", "done"], "{}", stderr(&out));
-    assert_eq!(sql_ints(&db, "SELECT length(data) FROM samples"), good, "the stale blob was replaced");
+    assert_eq!(sql_ints(&db, "SELECT length(data) FROM samples ORDER BY key"), good, "the stale blobs were replaced");
     let job = status(&db)[1]["job"].as_str().unwrap().to_string();
     assert_eq!(extracts(&db, &job), want);
     assert!(log_of(&db, &job).contains("does not decode"), "the job log says why the sample was made again");

@@ -21,8 +21,13 @@ pub fn s(p: &Path) -> &str {
 
 /// A pure-shear campaign named `name` of one job per μ in `mus` on a `discs`-disc sample
 /// taken to `eps_t`; `material` is extra `[material]` lines (kn·r is 3.75e10 unless given).
+/// The shear runs at 2e-7 per cycle from 200 discs up; smaller samples shear faster, by
+/// √(200/N), and as much further, in as many cycles: the slowest rate the responsive
+/// boundary's check accepts grows as 1/√N (`disco_dem::engine::stability::boundary_response`).
 pub fn campaign(dir: &Path, name: &str, discs: u32, eps_t: f64, mus: &str, material: &str) -> PathBuf {
     let f = dir.join(format!("{name}.toml"));
+    let k = (200.0 / f64::from(discs)).sqrt().max(1.0);
+    let (rate, eps_t) = (2.0e-7 * k, eps_t * k);
     let material = if material.contains("kn_r") { material.to_string() } else { format!("kn_r = 3.75e10\n{material}") };
     std::fs::write(
         &f,
@@ -39,7 +44,7 @@ discs = {discs}
 [extract]
 every = 1000
 [load_paths.shear]
-stages = [{{ name = "shear", strain_rate = {{ e12 = 2.0e-7 }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n" }}, end = {{ eps_t = {eps_t} }} }}]
+stages = [{{ name = "shear", strain_rate = {{ e12 = {rate:e} }}, servo = {{ s11 = "sigma_n", s22 = "sigma_n" }}, end = {{ eps_t = {eps_t} }} }}]
 [[matrix]]
 load_path = "shear"
 mu = [{mus}]
