@@ -7,6 +7,8 @@
 #   scripts/extremes.sh --quick          # the CI cases only
 #   scripts/extremes.sh --only TEXT      # the cases whose group or name contains TEXT
 #   scripts/extremes.sh --limit SECONDS  # wall-time limit of one case (default 1800)
+#   scripts/extremes.sh --seed S         # campaign seed of the job cases (default 3)
+#   EXTREMES_TRACE=1 scripts/extremes.sh # also σn's error at every extract, on stderr
 #
 # Takes about 33 minutes on one core (124 cases; preparing 10 000 discs and the stiffest samples dominates).
 set -euo pipefail
@@ -15,7 +17,7 @@ out=extremes.md
 args=()
 while [ $# -gt 0 ]; do
   case "$1" in
-    --only|--limit) args+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
+    --only|--limit|--seed) args+=("$1" "${2:?$1 needs a value}"); shift 2 ;;
     --*) args+=("$1"); shift ;;
     *) out="$1"; shift ;;
   esac

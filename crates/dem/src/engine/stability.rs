@@ -183,10 +183,15 @@ pub fn servo_gain(g: f64, sigma: f64, kn_r: f64) -> Checked {
 
 /// Largest prescribed strain rate relative to the servo's gain (both per cycle) in a stage
 /// that holds stresses: the servo's largest correction per cycle is its gain, so it cannot
-/// hold σ against a shear that dilates the sample faster. Measured (50 discs, pure shear,
-/// default gain 2.7e-6): rate/gain 0.19–1.9 held σn within 5–8%, 7.5 left it 93% off, 37
-/// 960% off.
-pub const MAX_RATE_OVER_GAIN: f64 = 2.0;
+/// hold σ against a shear that dilates the sample faster, and after a slip event it
+/// recovers the lost stress more slowly the closer the rate is to its gain. Measured (50
+/// discs, μ = 0.5, pure shear to εt = 3%, campaign seeds 1–5, 2026-12-15, engine of issue 12;
+/// `scripts/extremes.sh --only TEXT --seed S`): at σn = −2e6 (default gain 2.67e-6),
+/// rate/gain 0.375 and 0.75 held σn within 2.2–5.2% every seed, 1.125 within 1.5–6.3%, 1.5
+/// 8.0–17.5% (2 of 5 beyond 10%), 1.875 10.9–25% (all 5); at σn = −2e5 (the slip events of a
+/// sample this soft are larger) rate/gain 0.5 held 2.5–5.5%, 0.75 4.1–7.8%, 0.94–1.0
+/// 4.8–10.1%, 1.875 8.8–18.7%; 7.5 left it 93% off, 37 960% off.
+pub const MAX_RATE_OVER_GAIN: f64 = 0.75;
 
 /// Largest prescribed strain rate per cycle in any stage: at 1e-2 the boundary of a 50-disc
 /// sample moves about a twentieth of a radius per cycle and discs overlap beyond the limit
@@ -211,8 +216,8 @@ pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
             "strain_rate",
             format!(
                 "{rate:e} per cycle is {:.1} × the servo's gain {g:.3e} per cycle: the servo corrects at most its gain per cycle, \
-                 so it cannot hold the stress against this rate (measured: 7.5 × left σn 93% off its target); use a rate ≤ \
-                 {:.2e}, a larger `gain`, or `cycles_scale` (stiffer discs need √(kn·r/3.75e10) times more cycles)",
+                 so it cannot hold the stress against this rate (at most {MAX_RATE_OVER_GAIN} ×; measured: 1.5 × and 1.9 × \
+                 left σn up to 17% and 25% off its target); use a rate ≤ {:.2e}, a larger `gain`, or `cycles_scale` (stiffer discs need √(kn·r/3.75e10) times more cycles)",
                 r / g,
                 MAX_RATE_OVER_GAIN * g
             ),
@@ -231,7 +236,9 @@ pub const MAX_STRESS_OVER_STIFFNESS: f64 = 2.0e-3;
 /// compacts: the compaction's servo closes the gaps between discs at a strain per cycle ∝
 /// |σn|/kn·r, over cycle budgets that grow as √(kn·r/ρ) (`prep::sample::stiffness_scale`).
 /// Measured (50 discs): 5.3e-6 compacted both as σn = −2e5 on the thesis's discs and as
-/// σn = −2e6 on kn·r = 3.75e12; 1.7e-6 (kn·r = 3.75e13) ended 15% off its stress, 1.6e-6
+/// σn = −2e6 on kn·r = 3.75e12 — but not for every sample: at σn = −2e5, campaign seed 2 of
+/// 1–5 (and kn·r = 3.75e12, seed 2) stopped in preparation, 6% (16%) off after four
+/// re-compactions, with an error that says so; 1.7e-6 (kn·r = 3.75e13) ended 15% off its stress, 1.6e-6
 /// (σn = −6e4) 98% off, 5.3e-7 (σn = −2e4) carried no stress at all (gas-like).
 pub const MIN_COMPACTION_STRESS: f64 = 3.0e-6;
 

@@ -198,12 +198,23 @@ impl JobSink for MemSink<'_> {
     }
 }
 
+/// The campaign seed of the job cases (it picks the sample's realisation); 3 unless
+/// `set_seed` (the long version's `--seed`) changed it, to measure an edge over several
+/// realisations.
+static SEED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(3);
+
+/// Sets the campaign seed of the job cases built after this call.
+pub fn set_seed(seed: u64) {
+    SEED.store(seed, std::sync::atomic::Ordering::Relaxed);
+}
+
 /// A one-job campaign: `[sample]` and `[material]` lines, one stage, extracts every 500 cycles.
 pub fn campaign(sample: &str, material: &str, stage: &str) -> String {
+    let seed = SEED.load(std::sync::atomic::Ordering::Relaxed);
     format!(
         r#"[campaign]
 name = "extremes"
-seed = 3
+seed = {seed}
 [sample]
 {sample}
 [material]
@@ -262,6 +273,10 @@ fn check_extracts(job: &JobSpec, ex: &[Extract], stages: &[StageEvent], phi_max:
         }
     }
     let errs: Vec<f64> = ex.iter().filter_map(|e| e.sigma_n).map(|s| (s - target).abs() / target.abs()).collect();
+    if std::env::var_os("EXTREMES_TRACE").is_some() {
+        let t: Vec<String> = ex.iter().filter_map(|e| Some(format!("{}:{:.1}%@{:.4}", e.cycle, 100.0 * (e.sigma_n? - target).abs() / target.abs(), e.eps_t?))).collect();
+        eprintln!("TRACE σn errors: {}", t.join(" "));
+    }
     // The first extracts of a long stage carry the start-up transient.
     let skip = if errs.len() >= 10 { 3 } else { 0 };
     let worst = errs.iter().skip(skip).copied().fold(0.0, f64::max);
@@ -604,7 +619,9 @@ pub fn cases() -> Vec<Case> {
         ("3.75e9", "-2.0e5", 1.0, Expect::Done, true),
         ("3.75e11", "-2.0e6", 3.1623, Expect::Done, true),
         ("3.75e11", "-2.0e7", 3.1623, refused(&["absorb"]), true),
-        ("3.75e12", "-2.0e6", 10.0, Expect::Done, false),
+        // Rate 5e-8 per cycle against the default gain 2.67e-8: 1.9 × (measured over seeds 1–5:
+        // σn 7.5–12.1% off, one sample not prepared).
+        ("3.75e12", "-2.0e6", 10.0, refused(&["cannot hold"]), false),
         ("3.75e13", "-2.0e6", 31.623, refused(&["compact"]), true),
         ("3.75e13", "-2.0e9", 31.623, refused(&["absorb"]), true),
     ] {
@@ -631,7 +648,9 @@ pub fn cases() -> Vec<Case> {
     for (sn, expect, quick) in [
         ("-2.0e4", refused(&["compact"]), true),
         ("-6.0e4", refused(&["compact"]), true),
-        ("-2.0e5", Expect::Done, true),
+        // The thesis's rate at the default gain 2.67e-7 is 1.9 × the gain: refused by the rate
+        // rule (measured: σn up to 18.7% off); the same σn with a stronger servo is below.
+        ("-2.0e5", refused(&["cannot hold"]), true),
         ("-2.0e6", Expect::Done, true),
         ("-3.5e6", refused(&["absorb"]), true),
         ("-6.0e6", refused(&["absorb"]), true),
@@ -730,13 +749,27 @@ pub fn cases() -> Vec<Case> {
     for (r, expect) in [
         ("5.0e-7", Expect::Done),
         ("1.0e-6", Expect::Done),
-        ("5.0e-6", Expect::Done),
+        // The edge: 0.75 × the default gain 2.67e-6 (`stability::MAX_RATE_OVER_GAIN`).
+        ("2.0e-6", Expect::Done),
+        ("3.0e-6", refused(&["cannot hold"])),
+        ("5.0e-6", refused(&["cannot hold"])),
         ("2.0e-5", refused(&["cannot hold"])),
         ("1.0e-2", refused(&["overlap"])),
     ] {
         v.push(job("rate", format!("ε̇12 = {r} per cycle"), true, expect, campaign(&n(50), &mu(0.5), &shear(r)), Bounds::SHEAR));
     }
-    for r in [2.0e-5, 1.0e-4, 1.0e-3, 1.0e-2] {
+    // σn = −2e5 at the thesis's rate with stronger servos (rate/gain 1.0, 0.75, 0.5), and at
+    // half the rate with the default gain (0.94): the edge of the rate rule on a soft sample.
+    for (r, g, expect, quick) in [
+        ("5.0e-7", "5.0e-7", refused(&["cannot hold"]), false),
+        ("5.0e-7", "6.67e-7", Expect::Done, false),
+        ("5.0e-7", "1.0e-6", Expect::Done, true),
+        ("2.5e-7", "2.67e-7", refused(&["cannot hold"]), false),
+    ] {
+        let st = format!(r#"name = "shear", strain_rate = {{ e12 = {r} }}, servo = {{ s11 = -2.0e5, s22 = -2.0e5, gain = {g} }}, end = {{ eps_t = 0.03 }}"#);
+        v.push(job("σn", format!("σn = -2.0e5, ε̇12 = {r}, gain {g}"), quick, expect, campaign(&format!("{}\nsigma_n = -2.0e5", n(50)), &mu(0.5), &st), Bounds::SHEAR));
+    }
+    for r in [3.0e-6, 4.0e-6, 5.0e-6, 2.0e-5, 1.0e-4, 1.0e-3, 1.0e-2] {
         v.push(forced("rate", format!("ε̇12 = {r:e} per cycle, forced"), true, std.clone(), move |j| j.stages[0].strain_rate.e12 = r));
     }
     // Rate dependence below the thesis's rate, and on a larger sample.
