@@ -293,11 +293,14 @@ fn unstable_damping_and_servo_gain_are_refused_with_the_reason() {
     refused(&campaign(&format!("{SAMPLE}\nsigma_n = -2.0e8"), "mu = 0.5", SHEAR, ""), "sigma_n = -2.0e8", &["overlap"]);
     refused(&campaign(&format!("{SAMPLE}\nk0 = 5.0"), "mu = 0.5", SHEAR, ""), "k0 = 5.0", &["outside 0.5–2"]);
     // A stiff material at the thesis's per-cycle rate outruns its servo unless its cycles
-    // are scaled; with `cycles_scale = 3.16` it is accepted.
+    // are scaled: kn·r = 3.75e12 is 18.75 × the gain, and still 1.9 × at `cycles_scale = 10`
+    // (√ of the stiffness ratio; measured σn up to 12% off); the refusal names the scale that
+    // runs (25), and 30 is accepted.
     let stiff = campaign(SAMPLE, "mu = 0.5\nkn_r = 3.75e12", SHEAR, "");
-    refused(&stiff, "e12 = 5.0e-7", &["cycles_scale"]);
-    let scaled = stiff.replace("load_path = \"p\"\n", "load_path = \"p\"\ncycles_scale = 10\n");
-    let (ok, err, _d) = check(&scaled);
+    refused(&stiff, "e12 = 5.0e-7", &["cycles_scale", "25.00 × the present one"]);
+    let scale = |k: &str| stiff.replace("load_path = \"p\"\n", &format!("load_path = \"p\"\ncycles_scale = {k}\n"));
+    refused(&scale("10"), "e12 = 5.0e-7", &["cannot hold", "2.50 × the present one"]);
+    let (ok, err, _d) = check(&scale("30"));
     assert!(ok, "{err}");
 }
 

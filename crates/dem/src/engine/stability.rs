@@ -217,9 +217,11 @@ pub fn loading_rate(rate: f64, servo_gain: Option<f64>) -> Checked {
             format!(
                 "{rate:e} per cycle is {:.1} × the servo's gain {g:.3e} per cycle: the servo corrects at most its gain per cycle, \
                  so it cannot hold the stress against this rate (at most {MAX_RATE_OVER_GAIN} ×; measured: 1.5 × and 1.9 × \
-                 left σn up to 17% and 25% off its target); use a rate ≤ {:.2e}, a larger `gain`, or `cycles_scale` (stiffer discs need √(kn·r/3.75e10) times more cycles)",
+                 left σn up to 17% and 25% off its target); use a rate ≤ {:.2e}, a larger `gain`, or a `cycles_scale` at least {:.2} × the present one (it divides every \
+                 rate; the default gain falls as |σn|/kn·r, so stiffer discs need more than √(kn·r/3.75e10))",
                 r / g,
-                MAX_RATE_OVER_GAIN * g
+                MAX_RATE_OVER_GAIN * g,
+                r / (MAX_RATE_OVER_GAIN * g)
             ),
         );
     }
