@@ -159,7 +159,8 @@ fn a_crafted_job_id_in_the_database_never_becomes_a_path() {
 fn a_daemon_whose_claims_fail_keeps_every_worker_says_so_in_status_and_runs_on() {
     let d = tempfile::tempdir().unwrap();
     let db = d.path().join("k.sqlite");
-    let c = campaign(d.path(), "locked", 100, 0.03, "0.5, 0.25", "");
+    // Jobs of seconds each (the issue-12 engine runs 100 discs to 3% in well under a second).
+    let c = campaign(d.path(), "locked", 200, 0.06, "0.5, 0.25", "");
     let mut daemon = Proc::start(d.path(), "daemon", &["daemon", "--db", s(&db), "--workers", "2"]);
     wait_until("the daemon up", LIMIT, || side(&db, "owners").read_dir().is_ok_and(|mut r| r.next().is_some()));
     // Another program holds the write lock longer than the 10 s SQLite waits for it: every
