@@ -55,7 +55,7 @@ fn main() {
         dynamic: None,
         // DISCO_DAMPING: global damping α as a fraction of 2/Δt_crit (default 0.03, the
         // executor's).
-        damping: Some(env("DISCO_DAMPING").unwrap_or(0.03)),
+        damping: Some(disco_dem::engine::damping::Damping::absolute(env("DISCO_DAMPING").unwrap_or(0.03))),
     };
     // DISCO_RATE: ε̇t per cycle (default 5e-7, the thesis's; stiff discs need 5e-7/√10 for the
     // same rate per unit time).

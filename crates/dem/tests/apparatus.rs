@@ -102,7 +102,7 @@ fn loading(w: &World, extract_every: u64) -> Loading {
         dynamic: None,
         // Measured on this sample: α = 0.01·2/Δt_crit (the compaction's) lets σn stray 1.06%
         // at extracts, 0.03 holds it within 0.5%, 0.1 gives 0.9% again.
-        damping: Some(0.03),
+        damping: Some(disco_dem::engine::damping::Damping::absolute(0.03)),
     }
 }
 

@@ -33,7 +33,7 @@ use crate::executor::{CheckError, Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{Fidelity, JobSpec, SAMPLE_FORMAT, StageSpec};
-use crate::summary::summarise;
+use crate::summary::{SteadyRule, summarise};
 
 /// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
 const SLICE: u64 = 500;
@@ -231,7 +231,7 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
         extract_every: cycles(every),
         relax: (st.relax || job.extract.relax).then(Relax::default),
         mu: st.mu,
-        damping: Some(LOADING_DAMPING),
+        damping: Some(disco_dem::engine::damping::Damping::absolute(LOADING_DAMPING)),
         // Whether the sample became dynamic is judged by the test (dem's DynamicRule, at
         // extracts, counted across stages); the stage says whether that stops the test.
         dynamic: st.stop_if_dynamic.then_some(OnDynamic::Stop),
@@ -305,6 +305,10 @@ pub fn extract_row(run: &TestRun, m: &Measurement, bins: usize) -> (Extract, Vec
         sigma_t: opt(m.stress_inv.sigma_t),
         theta_sigma: opt(m.stress_inv.theta_sigma),
         gamma: opt(m.packing.gamma),
+        gamma_all: opt(m.packing.gamma_all),
+        inertial_number: opt(m.indicators.inertial_number),
+        damping_stress_ratio: opt(m.indicators.damping_stress_ratio),
+        kinetic_elastic: opt(m.indicators.kinetic_elastic),
         m_v: opt(m.packing.m_v),
         void_ratio: opt(m.packing.void_ratio),
         l0: opt(m.packing.l0),
@@ -529,7 +533,7 @@ impl Executor for PhysicsExecutor {
                     let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
                     if let Some(k) = external
                         && st.run.stage == m.stage
-                        && summarise(&st.extracts).phi_inf_deg.is_some()
+                        && summarise(&st.extracts, &SteadyRule::default()).phi_inf_deg.is_some()
                     {
                         st.run.end_stage_external(k).map_err(fatal)?;
                     }
@@ -581,6 +585,6 @@ impl Executor for PhysicsExecutor {
         sink.progress(now, now);
         // (Since this process took the job up, if it resumed one.)
         tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
-        Ok(summarise(&st.extracts))
+        Ok(summarise(&st.extracts, &SteadyRule::default()))
     }
 }

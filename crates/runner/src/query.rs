@@ -106,11 +106,20 @@ async fn slurm_view(pool: &SqlitePool) -> R<Option<std::collections::HashMap<Str
     Ok(Some(m))
 }
 
+/// The fidelity preset a job ran at, from its stored spec.
+fn fidelity_of(r: &SqliteRow) -> Value {
+    let spec: Option<String> = r.try_get("spec").ok().flatten();
+    spec.and_then(|s| serde_json::from_str::<Value>(&s).ok())
+        .and_then(|v| v.get("fidelity").cloned())
+        .unwrap_or(Value::Null)
+}
+
 /// One row per job: friction angles and steady-state fabric from `job_summaries`.
 pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
     let sql = format!(
-        "SELECT j.id, j.test, j.load_path, j.mu, j.kn_r, j.status, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf,
-                s.e_inf, s.a_inf, s.a_n_inf, s.a_t_inf
+        "SELECT j.id, j.test, j.load_path, j.mu, j.kn_r, j.status, j.spec, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf,
+                s.e_inf, s.a_inf, s.a_n_inf, s.a_t_inf, s.phi_inf_se_deg, s.eps_t_from, s.eps_t_to,
+                s.gamma_inf_all, s.eps_t_peak, s.steady_note
          FROM jobs j LEFT JOIN job_summaries s ON s.job = j.id WHERE 1{} ORDER BY j.seq",
         scope(campaign)
     );
@@ -121,7 +130,8 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
     let rows = q.fetch_all(pool).await?;
     let columns = [
         "job", "test", "load_path", "mu", "phi_mu_deg", "kn_r", "status", "phi_max_deg", "phi_inf_deg", "gamma_inf",
-        "e_inf", "a_inf", "a_n_inf", "a_t_inf",
+        "e_inf", "a_inf", "a_n_inf", "a_t_inf", "phi_inf_se_deg", "eps_t_from", "eps_t_to", "fidelity",
+        "gamma_inf_all", "eps_t_peak", "steady_note",
     ];
     Ok(Table {
         columns: columns.iter().map(|s| s.to_string()).collect(),
@@ -144,6 +154,13 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
                     opt_real(r, "a_inf"),
                     opt_real(r, "a_n_inf"),
                     opt_real(r, "a_t_inf"),
+                    opt_real(r, "phi_inf_se_deg"),
+                    opt_real(r, "eps_t_from"),
+                    opt_real(r, "eps_t_to"),
+                    fidelity_of(r),
+                    opt_real(r, "gamma_inf_all"),
+                    opt_real(r, "eps_t_peak"),
+                    opt_text(r, "steady_note"),
                 ]
             })
             .collect(),

@@ -271,7 +271,8 @@ pub async fn finish(conn: &mut SqliteConnection, job: &str, owner: &str, outcome
 async fn insert_summary(conn: &mut SqliteConnection, job: &str, s: &JobSummary) -> R<()> {
     sqlx::query(
         "INSERT OR REPLACE INTO job_summaries (job, phi_max_deg, phi_inf_deg, gamma_inf, e_inf, a_inf,
-           a_n_inf, a_t_inf, eps_t_from, eps_t_to, cycle_from, cycle_to) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+           a_n_inf, a_t_inf, eps_t_from, eps_t_to, cycle_from, cycle_to, phi_inf_se_deg, gamma_inf_all,
+           eps_t_peak, steady_note) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
     )
     .bind(job)
     .bind(s.phi_max_deg)
@@ -285,6 +286,10 @@ async fn insert_summary(conn: &mut SqliteConnection, job: &str, s: &JobSummary) 
     .bind(s.eps_t_to)
     .bind(s.cycle_from.map(|c| c as i64))
     .bind(s.cycle_to.map(|c| c as i64))
+    .bind(s.phi_inf_se_deg)
+    .bind(s.gamma_inf_all)
+    .bind(s.eps_t_peak)
+    .bind(&s.steady_note)
     .execute(&mut *conn)
     .await?;
     Ok(())

@@ -45,7 +45,7 @@ extract_struct!(
     void_ratio, l0, f_n0, a, theta_a, b, theta_b, a_n, theta_f, a_t, theta_t, a_w, sigma_n_pred,
     sigma_t_pred, a_sigma_pred, sigma_n_hist, sigma_t_hist, err_sigma_n_pct, err_sigma_t_pct,
     err_a_sigma_pct, max_unbalanced_ratio, sigma_b_11, sigma_b_22, sigma_b_12, area, area_in,
-    mean_unbalanced_ratio,
+    mean_unbalanced_ratio, gamma_all, inertial_number, damping_stress_ratio, kinetic_elastic,
 );
 
 /// One orientation bin of the contact histograms at an extract (the cycle is the extract's).
@@ -68,7 +68,12 @@ pub struct JobSummary {
     pub phi_max_deg: Option<f64>,
     /// Steady-state (large-strain) friction angle, degrees.
     pub phi_inf_deg: Option<f64>,
+    /// Standard error of φ_∞ (batch means over the window), degrees.
+    pub phi_inf_se_deg: Option<f64>,
+    /// Steady-state coordination number by DISC's count (discs carrying no load left out).
     pub gamma_inf: Option<f64>,
+    /// … over every interior disc.
+    pub gamma_inf_all: Option<f64>,
     pub e_inf: Option<f64>,
     pub a_inf: Option<f64>,
     pub a_n_inf: Option<f64>,
@@ -78,6 +83,10 @@ pub struct JobSummary {
     pub eps_t_to: Option<f64>,
     pub cycle_from: Option<u64>,
     pub cycle_to: Option<u64>,
+    /// εt of the last stage's peak stress ratio (the window starts past it).
+    pub eps_t_peak: Option<f64>,
+    /// Why there is no steady state (null when there is one).
+    pub steady_note: Option<String>,
 }
 
 /// A stage started (`end_cycle: None`) or ended. Upserted by (job, index).

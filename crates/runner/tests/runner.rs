@@ -66,8 +66,19 @@ async fn runs_all_jobs_once_and_queries_them() {
     let id = c.jobs[0].id.clone();
     let ex = query::extracts(&store.read, &id[..6]).await.unwrap();
     assert_eq!(ex.rows.len(), 20);
-    assert_eq!(ex.columns.len(), 40);
-    for c in ["sigma_b_11", "sigma_b_22", "sigma_b_12", "area", "area_in", "mean_unbalanced_ratio"] {
+    assert_eq!(ex.columns.len(), 44);
+    for c in [
+        "sigma_b_11",
+        "sigma_b_22",
+        "sigma_b_12",
+        "area",
+        "area_in",
+        "mean_unbalanced_ratio",
+        "gamma_all",
+        "inertial_number",
+        "damping_stress_ratio",
+        "kinetic_elastic",
+    ] {
         assert!(ex.columns.iter().any(|x| x == c), "column {c}");
     }
     assert_eq!(ex.columns.last().unwrap(), "quasi_static");

@@ -227,8 +227,15 @@ pub struct Packing {
     pub discs: usize,
     /// Loaded physical contacts counted (at least one side counted).
     pub contacts: usize,
-    /// Coordination number γ = M_V / N.
+    /// Of `discs`, those that carry at least one loaded contact (DISC's N).
+    #[serde(default)]
+    pub discs_loaded: usize,
+    /// Coordination number γ = M_V / N by DISC's count: N the counted discs that carry load
+    /// (discs without a loaded contact — rattlers — left out, as DISC's NPDISC does).
     pub gamma: f64,
+    /// γ over every counted disc, loaded or not (M_V / `discs`).
+    #[serde(default)]
+    pub gamma_all: f64,
     /// Contact density m_v = M_V / V_in.
     pub m_v: f64,
     /// Void ratio e = (V − solid area) / solid area.
@@ -243,9 +250,10 @@ pub struct Packing {
 }
 
 impl Packing {
-    /// m_v predicted from γ, l̄0 and e by (5.1): γ / (π l̄0² (1 + e)).
+    /// m_v predicted from γ, l̄0 and e by (5.1): γ / (π l̄0² (1 + e)), with γ over every counted
+    /// disc (`gamma_all`: (5.1) counts discs per area, loaded or not).
     pub fn m_v_from_5_1(&self) -> f64 {
-        self.gamma / (std::f64::consts::PI * self.l0 * self.l0 * (1.0 + self.void_ratio))
+        self.gamma_all / (std::f64::consts::PI * self.l0 * self.l0 * (1.0 + self.void_ratio))
     }
 }
 
@@ -256,10 +264,17 @@ fn packing_of(vectors: &[ContactVec], discs: usize, solid: f64, volume: f64, vol
     let mut pairs: Vec<(usize, usize)> = vectors.iter().map(|c| (c.disc.min(c.other), c.disc.max(c.other))).collect();
     pairs.sort_unstable();
     pairs.dedup();
+    // Every vector belongs to a counted disc: the distinct ones are the loaded discs.
+    let mut owners: Vec<usize> = vectors.iter().map(|c| c.disc).collect();
+    owners.sort_unstable();
+    owners.dedup();
+    let loaded = owners.len();
     Packing {
         discs,
         contacts: pairs.len(),
-        gamma: if discs > 0 { mv as f64 / discs as f64 } else { 0.0 },
+        discs_loaded: loaded,
+        gamma: if loaded > 0 { mv as f64 / loaded as f64 } else { 0.0 },
+        gamma_all: if discs > 0 { mv as f64 / discs as f64 } else { 0.0 },
         m_v: mv as f64 / volume_in,
         void_ratio: (volume - solid) / solid,
         l0,
@@ -467,6 +482,61 @@ pub fn balance(w: &World, b: &Boundary) -> Balance {
     Balance { max_unbalanced: fu, max_contact_force: fc, ratio, mean_ratio, max_speed: vmax, quasi_static: ratio < 0.01 }
 }
 
+/// How far from quasi-static a sheared sample is, beyond the out-of-balance ratios of
+/// [`Balance`] (see [`indicators`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Indicators {
+    /// Inertial number I = ε̇t d̄ √(ρ/|σn|): ε̇t the deviatoric rate (4.18) of the applied
+    /// strain rate, d̄ the mean diameter and ρ the density of the non-boundary discs. Dense
+    /// flows are quasi-static for I ≲ 1e-3 (GDR MiDi 2004; da Cruz et al. 2005).
+    pub inertial_number: f64,
+    /// Global damping's body-force stress σ^d = (1/V_in) Σ F^d ⊗ (x − x_c) over the
+    /// non-boundary discs, F^d their damping forces ([`crate::world::World::damping_force`]).
+    pub damping_stress: Tensor,
+    /// The largest principal magnitude of σ^d over |σn|: the share of the confining stress
+    /// that global damping, not contacts, carries.
+    pub damping_stress_ratio: f64,
+    /// Kinetic energy (translation and rotation, every disc) over the elastic energy of the
+    /// contact springs, Σ ½ kn δ² + ½ Fs²/ks.
+    pub kinetic_elastic: f64,
+}
+
+/// Quasi-static indicators of the sample under the applied strain rate `rate` (v_i = ε̇_ij x_j)
+/// and mean stress `sigma_n` (tension positive).
+pub fn indicators(w: &World, b: &Boundary, rate: &Tensor, sigma_n: f64) -> Indicators {
+    let kin = &w.discs.kin;
+    let c = b.centroid;
+    let (mut sd, mut mass, mut area, mut diam, mut n) = ([[0.0; 2]; 2], 0.0, 0.0, 0.0, 0usize);
+    for k in (0..kin.len()).filter(|&k| !b.is_boundary[k]) {
+        let t = &w.types[w.discs.ty[k] as usize];
+        let f = w.damping_force(k);
+        let x = [kin[k].x - c[0], kin[k].y - c[1]];
+        for p in 0..2 {
+            for q in 0..2 {
+                sd[p][q] += f[p] * x[q];
+            }
+        }
+        mass += t.mass();
+        area += std::f64::consts::PI * t.radius * t.radius;
+        diam += 2.0 * t.radius;
+        n += 1;
+    }
+    let v_in = b.inner_area(w);
+    let sd = sd.map(|r| r.map(|x| x / v_in));
+    let inv = stress_invariants(&sd);
+    let largest = (inv.sigma_n.abs() + inv.sigma_t).max(0.0);
+    let eps_t = strain_invariants(rate).eps_t;
+    let (rho, dbar) = if n > 0 { (mass / area, diam / n as f64) } else { (0.0, 0.0) };
+    let s = sigma_n.abs();
+    let elastic = w.elastic_energy();
+    Indicators {
+        inertial_number: if s > 0.0 { eps_t * dbar * (rho / s).sqrt() } else { f64::INFINITY },
+        damping_stress: sd,
+        damping_stress_ratio: if s > 0.0 { largest / s } else { f64::INFINITY },
+        kinetic_elastic: if elastic > 0.0 { w.discs.kinetic_energy(&w.types) / elastic } else { f64::INFINITY },
+    }
+}
+
 /// Everything recorded at one data extract.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Measurement {
@@ -488,6 +558,10 @@ pub struct Measurement {
     pub theta_a: f64,
     pub boundary_discs: usize,
     pub balance: Balance,
+    /// Inertial number, damping stress and energy ratio (set by [`crate::test::TestRun`],
+    /// which knows the applied rate).
+    #[serde(default)]
+    pub indicators: Indicators,
     /// The strain rate applied in the last control update (v_i = ε̇_ij x_j), 1/time.
     pub applied_rate: Tensor,
     pub sub: Vec<SubMeasurement>,
@@ -511,6 +585,7 @@ pub fn measure(w: &World, b: &Boundary, gauge: &StrainGauge, subs: &[Circle]) ->
         theta_a,
         boundary_discs: b.vertices.len(),
         balance: balance(w, b),
+        indicators: Indicators::default(),
         applied_rate: [[0.0; 2]; 2],
         sub: subs.iter().map(|c| sub_assembly(w, c)).collect(),
     }
@@ -519,6 +594,19 @@ pub fn measure(w: &World, b: &Boundary, gauge: &StrainGauge, subs: &[Circle]) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn disc_s_coordination_leaves_out_discs_without_a_loaded_contact() {
+        // Counted discs 0, 1, 2, 3; one contact 0–1 (two vectors) and one 1–2 with 2's side
+        // only counted... so discs 0, 1, 2 carry load and disc 3 is a rattler.
+        let v = |disc, other| ContactVec { nx: 1.0, ny: 0.0, fn_: 1.0, ft: 0.0, l: 1.0, disc, other };
+        let vectors = [v(0, 1), v(1, 0), v(1, 2), v(2, 1)];
+        let p = packing_of(&vectors, 4, 1.0, 2.0, 2.0);
+        assert_eq!((p.discs, p.discs_loaded, p.contacts), (4, 3, 2));
+        assert!((p.gamma - 4.0 / 3.0).abs() < 1e-15 && (p.gamma_all - 1.0).abs() < 1e-15);
+        let none = packing_of(&[], 4, 1.0, 2.0, 2.0);
+        assert_eq!((none.gamma, none.gamma_all), (0.0, 0.0));
+    }
 
     #[test]
     fn invariants_of_pure_shear() {

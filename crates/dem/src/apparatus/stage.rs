@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::apparatus::control::Control;
+use crate::engine::damping::Damping;
 use crate::engine::health::DemError;
 
 /// When a stage ends. A stage lists several; the first one met ends it.
@@ -98,10 +99,9 @@ pub struct Stage {
     pub relax: Option<Relax>,
     /// Friction coefficient for every disc type from this stage on (None: unchanged).
     pub mu: Option<f64>,
-    /// Global damping α from this stage on, as a fraction of 2/Δt_crit (the smallest disc's
-    /// contact frequency; None: unchanged).
+    /// Global damping from this stage on ([`crate::engine::damping`]; None: unchanged).
     #[serde(default)]
-    pub damping: Option<f64>,
+    pub damping: Option<Damping>,
     /// What this stage does when the test's [`DynamicRule`] is met (None: it carries on).
     pub dynamic: Option<OnDynamic>,
 }
@@ -121,10 +121,8 @@ impl Stage {
         {
             return bad(format!("friction coefficient must be ≥ 0, got {mu}"));
         }
-        if let Some(d) = self.damping
-            && !(d >= 0.0 && d.is_finite())
-        {
-            return bad(format!("damping must be ≥ 0, got {d}"));
+        if let Some(d) = self.damping {
+            d.validate().map_err(|e| DemError::InvalidSetting(format!("stage '{}': {e}", self.name)))?;
         }
         for u in &self.until {
             let ok = match *u {

@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, measure, strain_invariants};
+use crate::apparatus::measure::{Circle, Measurement, Tensor, balance, indicators, measure, strain_invariants};
 use crate::apparatus::control::{ActiveControl, Apparatus};
 use crate::engine::health::DemError;
 use crate::engine::stability::{MIN_COORDINATION, ServoWatch};
@@ -109,10 +109,12 @@ pub struct TestRun {
     dynamic: DynamicRule,
     /// Extracts in a row, up to now, at which the out-of-balance ratio exceeded the rule's.
     dynamic_run: u32,
-    /// Global damping α outside relaxation.
+    /// Global damping (viscous α, local α_l) outside relaxation.
     base_alpha: f64,
     /// Whether the current stage's servo holds its target.
     servo_watch: ServoWatch,
+    #[serde(default)]
+    base_local: f64,
     finished: Option<FinishReason>,
     /// Derived world data are current (false after deserialisation).
     #[serde(skip)]
@@ -127,6 +129,10 @@ impl TestRun {
         }
         for s in &stages {
             s.validate()?;
+            if let Some(d) = s.damping {
+                // What begin_stage will do, checked now (e.g. mean-strain damping in a periodic scene).
+                world.clone().set_damping(d)?;
+            }
         }
         for c in &subs {
             if !(c.radius > 0.0 && c.radius.is_finite()) {
@@ -138,7 +144,7 @@ impl TestRun {
         world.prepare();
         apparatus.refresh(&mut world);
         apparatus.gauge = crate::apparatus::measure::StrainGauge::new(&world, &apparatus.boundary);
-        let base_alpha = world.params.alpha;
+        let (base_alpha, base_local) = (world.params.alpha, world.params.local_alpha);
         Ok(TestRun {
             world,
             apparatus,
@@ -155,6 +161,7 @@ impl TestRun {
             dynamic_run: 0,
             base_alpha,
             servo_watch: Default::default(),
+            base_local,
             finished: None,
             ready: true,
         })
@@ -189,6 +196,7 @@ impl TestRun {
         let mut m = measure(&self.world, &self.apparatus.boundary, &self.apparatus.gauge, &self.subs);
         m.stage = self.stage.min(self.stages.len().saturating_sub(1));
         m.applied_rate = self.apparatus.rate;
+        m.indicators = indicators(&self.world, &self.apparatus.boundary, &m.applied_rate, m.stress_inv.sigma_n);
         m
     }
 
@@ -198,8 +206,9 @@ impl TestRun {
             self.world.set_friction(mu);
         }
         if let Some(d) = st.damping {
-            self.base_alpha = self.world.damping_of_fraction(d);
-            self.world.set_global_damping(self.base_alpha);
+            // Checked by TestRun::new, so this cannot fail.
+            self.world.set_damping(d).expect("stage damping checked when the test was made");
+            (self.base_alpha, self.base_local) = (self.world.params.alpha, self.world.params.local_alpha);
         }
         let control = st.control.clone();
         self.apparatus.set_motion(&mut self.world, control.motion);
@@ -351,7 +360,11 @@ impl TestRun {
         if self.stages[self.stage].relax.is_some() {
             self.apparatus.set_frozen(&mut self.world, true);
             let f = self.stages[self.stage].relax.map_or(1.0, |r| r.damping_factor);
+            // Viscous α × f; local α_l moves toward 1 by the same factor (1 − α_l → (1 − α_l)/f).
             self.world.set_global_damping(self.base_alpha * f);
+            if self.base_local > 0.0 {
+                self.world.set_local_damping(1.0 - (1.0 - self.base_local) / f.max(1.0));
+            }
             self.phase = Phase::Relaxing { cycles: 0, end };
             Ok(())
         } else {
@@ -372,6 +385,7 @@ impl TestRun {
             || (check && balance(&self.world, &self.apparatus.boundary).ratio < r.tol);
         if done {
             self.world.set_global_damping(self.base_alpha);
+            self.world.set_local_damping(self.base_local);
             self.apparatus.set_frozen(&mut self.world, false);
             self.phase = Phase::Running;
             self.extract(end)

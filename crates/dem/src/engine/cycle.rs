@@ -27,6 +27,7 @@
 use rayon::prelude::*;
 
 use crate::engine::contact::{LawParams, PairForce, PairLaw, forces};
+use crate::engine::damping::{self, ReferenceField};
 use crate::engine::discs::{Discs, Kin};
 use crate::engine::lanes::Lanes;
 use crate::engine::neighbor::{BLOCK, Pairs, Slot};
@@ -41,6 +42,7 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
     dt: f64,
     g: [f64; 2],
     tasks: usize,
+    terms: &DampTerms,
     clock: &mut Clock,
 ) -> (f64, f64) {
     let n = d.kin.len();
@@ -75,6 +77,7 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
         law,
         dt,
         g,
+        terms: *terms,
     };
     let tasks = tasks.clamp(1, blocks.max(1));
     if tasks == 1 {
@@ -148,6 +151,7 @@ struct Shared<'a> {
     law: LawParams,
     dt: f64,
     g: [f64; 2],
+    terms: DampTerms,
 }
 
 // SAFETY: the raw pointers are used under the block discipline of the module docs.
@@ -298,15 +302,37 @@ impl Shared<'_> {
                 }
             }
         }
-        integrate::<GRAV>(kin, rot, force, &self.integ_row[lo..hi], self.integ, self.dt, self.g)
+        let (rows, t) = (&self.integ_row[lo..hi], &self.terms);
+        // The damping terms the scene uses compiled in (one match per block, so a scene without
+        // relative or local damping runs exactly (4.14)).
+        match (t.alpha != 0.0, t.local != 0.0) {
+            (false, false) => integrate::<GRAV, false, false>(kin, rot, force, rows, self.integ, self.dt, self.g, t),
+            (true, false) => integrate::<GRAV, true, false>(kin, rot, force, rows, self.integ, self.dt, self.g, t),
+            (false, true) => integrate::<GRAV, false, true>(kin, rot, force, rows, self.integ, self.dt, self.g, t),
+            (true, true) => integrate::<GRAV, true, true>(kin, rot, force, rows, self.integ, self.dt, self.g, t),
+        }
     }
+}
+
+/// The damping terms of the update beyond (4.14)'s c1 ([`crate::engine::damping`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct DampTerms {
+    /// α (1/time), when it damps relative to `field`.
+    pub alpha: f64,
+    pub field: ReferenceField,
+    /// Local damping α_l.
+    pub local: f64,
 }
 
 /// (4.14) and (4.3) for one block of discs; returns (Σ|v|² + (ωr)², max |v|²). `force`
 /// comes in as [ΣFx, ΣFy, ΣFs] and leaves as [Fx, Fy, M] with the moment M = r ΣFs (4.6):
-/// every shear force on a disc acts at its own radius.
+/// every shear force on a disc acts at its own radius. REL adds α Δt v_ref/(1 + αΔt/2)
+/// (damping relative to the reference field), LOCAL the local damping force
+/// −α_l |F| sgn(v(N−½)) ([`crate::engine::damping`]); prescribed discs have am = ai = ag = 0,
+/// so neither touches them.
 #[inline(always)]
-fn integrate<const GRAV: bool>(
+#[allow(clippy::too_many_arguments)]
+fn integrate<const GRAV: bool, const REL: bool, const LOCAL: bool>(
     kin: &mut [Kin],
     rot: &mut [f64],
     force: &mut [[f64; 3]],
@@ -314,6 +340,7 @@ fn integrate<const GRAV: bool>(
     integ: &[[f64; 4]],
     dt: f64,
     g: [f64; 2],
+    t: &DampTerms,
 ) -> (f64, f64) {
     let (mut sum, mut max) = (0.0f64, 0.0f64);
     for (((k, th), f), &row) in kin.iter_mut().zip(rot.iter_mut()).zip(force).zip(rows) {
@@ -321,14 +348,27 @@ fn integrate<const GRAV: bool>(
         // SAFETY: `World::refresh` builds the rows and the table together, every row in range.
         let [c1, am, ai, ag] = *unsafe { integ.get_unchecked(row as usize) };
         f[2] *= k.r;
+        let (mut fx, mut fy, mut fm) = (f[0], f[1], f[2]);
+        if LOCAL {
+            fx += damping::local(t.local, fx, k.vx);
+            fy += damping::local(t.local, fy, k.vy);
+            fm += damping::local(t.local, fm, k.w);
+        }
         // Work in registers: reading back just-stored fields stalls store forwarding.
-        let mut vx = k.vx * c1 + f[0] * am;
-        let mut vy = k.vy * c1 + f[1] * am;
+        let mut vx = k.vx * c1 + fx * am;
+        let mut vy = k.vy * c1 + fy * am;
         if GRAV {
             vx += g[0] * ag;
             vy += g[1] * ag;
         }
-        let w = k.w * c1 + f[2] * ai;
+        let mut w = k.w * c1 + fm * ai;
+        if REL {
+            let (rx, ry, rw) = t.field.at(k.x, k.y);
+            let s = t.alpha * ag;
+            vx += s * rx;
+            vy += s * ry;
+            w += s * rw;
+        }
         k.vx = vx;
         k.vy = vy;
         k.w = w;

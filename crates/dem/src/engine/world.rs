@@ -10,6 +10,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::engine::contact::{LawParams, PairForce};
+use crate::engine::cycle::DampTerms;
+use crate::engine::damping::{self, Damping, DampingForm, ReferenceField};
 use crate::engine::discs::{Discs, Motion};
 use crate::engine::domain::Domain;
 use crate::engine::health::{DemError, HealthLimits};
@@ -25,6 +27,11 @@ pub struct Params {
     pub dt: f64,
     /// Global (mass-proportional) damping α of (4.10), 1/time.
     pub alpha: f64,
+    /// α damps the velocity relative to the world's reference field (the mean strain field,
+    /// [`crate::engine::damping::DampingForm::MeanStrain`]) instead of the absolute velocity.
+    pub alpha_relative: bool,
+    /// Local non-viscous damping α_l (PFC's, dimensionless, [0, 1)); see [`crate::engine::damping`].
+    pub local_alpha: f64,
     /// Viscous contact damping β of (4.7), time.
     pub beta: f64,
     /// Body force per unit mass.
@@ -86,6 +93,8 @@ pub struct World {
     /// Cycles done.
     pub(crate) cycle: u64,
     pub(crate) stats: CycleStats,
+    /// The velocity field relative damping acts against (set by the apparatus).
+    reference: ReferenceField,
     /// Upper bound of any disc's displacement since the last neighbour rebuild.
     disp_bound: f64,
     /// Derived data must be recomputed before the next force pass (always after loading).
@@ -108,7 +117,16 @@ impl World {
             discs: Discs::default(),
             pairs: Pairs::default(),
             domain,
-            params: Params { dt: 0.0, alpha: 0.0, beta: 0.0, gravity: [0.0; 2], skin: 0.1 * rmin },
+            params: Params {
+                dt: 0.0,
+                alpha: 0.0,
+                alpha_relative: false,
+                local_alpha: 0.0,
+                beta: 0.0,
+                gravity: [0.0; 2],
+                skin: 0.1 * rmin,
+            },
+            reference: ReferenceField::default(),
             health: HealthLimits::default(),
             parallel: Parallel::Auto,
             cycle: 0,
@@ -165,6 +183,52 @@ impl World {
         self.stale = true;
     }
 
+    /// Set the global damping of (4.10) and its form ([`crate::engine::damping`]); α from the
+    /// coefficient and the current critical step.
+    pub fn set_damping(&mut self, d: Damping) -> Result<(), DemError> {
+        d.validate().map_err(DemError::InvalidSetting)?;
+        if d.form == DampingForm::MeanStrain && matches!(self.domain, Domain::Periodic { .. }) {
+            return Err(DemError::InvalidSetting(
+                "mean-strain damping needs an open scene: the field L(x − c) is not periodic".into(),
+            ));
+        }
+        let (alpha, frame, local) = d.engine(self.critical_time_step().0);
+        self.params.alpha = alpha;
+        self.params.alpha_relative = frame == DampingForm::MeanStrain;
+        self.params.local_alpha = local;
+        self.stale = true;
+        Ok(())
+    }
+
+    /// The field relative damping acts against: v_ref = L (x − centre).
+    pub fn set_reference_field(&mut self, rate: [[f64; 2]; 2], centre: [f64; 2]) {
+        self.reference = ReferenceField { rate, centre };
+    }
+
+    pub fn reference_field(&self) -> &ReferenceField {
+        &self.reference
+    }
+
+    /// Global damping force and moment on free disc `k` as the last update applied them
+    /// ([`crate::engine::damping`]): the viscous part −α m (v − v_ref) at the disc's current
+    /// half-step velocity, and the local part −α_l |F| sgn(v) with its last force.
+    pub fn damping_force(&self, k: usize) -> [f64; 3] {
+        if self.discs.motion[k] != Motion::Free {
+            return [0.0; 3];
+        }
+        let t = &self.types[self.discs.ty[k] as usize];
+        let d = &self.discs.kin[k];
+        let p = &self.params;
+        let (rx, ry, rw) = if p.alpha_relative { self.reference.at(d.x, d.y) } else { (0.0, 0.0, 0.0) };
+        let f = self.discs.force[k];
+        let (m, i) = (t.mass(), t.inertia());
+        [
+            -p.alpha * m * (d.vx - rx) + damping::local(p.local_alpha, f[0], d.vx),
+            -p.alpha * m * (d.vy - ry) + damping::local(p.local_alpha, f[1], d.vy),
+            -p.alpha * i * (d.w - rw) + damping::local(p.local_alpha, f[2], d.w),
+        ]
+    }
+
     /// Force a neighbour rebuild before the next cycle.
     fn invalidate_neighbors(&mut self) {
         self.disp_bound = f64::INFINITY;
@@ -195,6 +259,12 @@ impl World {
     /// Global (mass-proportional) damping α of (4.10), 1/time.
     pub fn set_global_damping(&mut self, alpha: f64) {
         self.params.alpha = alpha;
+        self.stale = true;
+    }
+
+    /// Local non-viscous damping α_l ([`crate::engine::damping`]), in [0, 1).
+    pub fn set_local_damping(&mut self, alpha_l: f64) {
+        self.params.local_alpha = alpha_l;
         self.stale = true;
     }
 
@@ -436,8 +506,10 @@ impl World {
     ) -> (f64, f64) {
         let tasks = if self.use_parallel() { rayon::current_num_threads() } else { 1 };
         let (dt, g) = (self.params.dt, self.params.gravity);
+        let p = &self.params;
+        let terms = DampTerms { alpha: if p.alpha_relative { p.alpha } else { 0.0 }, field: self.reference, local: p.local_alpha };
         let mut clock = Clock::new(&mut self.timing);
-        crate::engine::cycle::run::<DAMP, FRIC, PERIODIC, GRAV>(&mut self.discs, &mut self.pairs, law, dt, g, tasks, &mut clock)
+        crate::engine::cycle::run::<DAMP, FRIC, PERIODIC, GRAV>(&mut self.discs, &mut self.pairs, law, dt, g, tasks, &terms, &mut clock)
     }
 
     /// Per-cycle and periodic health checks.
@@ -534,6 +606,27 @@ impl World {
         })
     }
 
+    /// Elastic energy of the contact springs (per unit thickness): Σ ½ kn δ² + ½ Fs²/ks over
+    /// the touching pairs, Fs the shear spring (4.4) (dashpots store nothing).
+    pub fn elastic_energy(&self) -> f64 {
+        let kin = &self.discs.kin;
+        self.pairs
+            .consts
+            .iter()
+            .zip(&self.pairs.fs)
+            .map(|(c, &fs)| {
+                let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
+                let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+                let delta = a.r + b.r - (dx * dx + dy * dy).sqrt();
+                if delta <= 0.0 {
+                    return 0.0;
+                }
+                let shear = if c.ks > 0.0 { 0.5 * fs * fs / c.ks } else { 0.0 };
+                0.5 * c.kn * delta * delta + shear
+            })
+            .sum()
+    }
+
     /// Largest out-of-balance force |ΣF| over free discs, and the largest contact force.
     pub fn unbalanced(&self) -> (f64, f64) {
         let mut fmax = 0.0f64;
@@ -594,8 +687,10 @@ impl World {
     /// pass, so last cycle's force is the only one at hand; the one-cycle lag is stable at the
     /// mobility k Δt²/m ≤ 4 frac²). The discs must be [`Motion::Prescribed`].
     pub fn drive(&mut self, discs: &[usize], l: [[f64; 2]; 2], centre: [f64; 2], respond: bool) {
-        let (dt, alpha) = (self.params.dt, self.params.alpha);
+        let (dt, alpha, local) = (self.params.dt, self.params.alpha, self.params.local_alpha);
         let (c1, den) = damping_factors(alpha, dt);
+        // Relative damping acts against the field these discs apply.
+        self.reference = ReferenceField { rate: l, centre };
         for &k in discs {
             let (vx, vy, spin) = if respond {
                 // Δt/(m(1+αΔt/2)) rounds differently from the free discs' (Δt/(1+αΔt/2))/m in
@@ -603,7 +698,11 @@ impl World {
                 let t = &self.types[self.discs.ty[k] as usize];
                 let f = self.discs.force[k];
                 let (am, ai) = (dt / (t.mass() * den), dt / (t.inertia() * den));
-                (f[0] * am, f[1] * am, self.discs.kin[k].w * c1 + f[2] * ai)
+                // The response has no memory of the last step (v restarts from (4.20)), so only
+                // the spin carries damping: viscous through c1, local on the moment.
+                let w0 = self.discs.kin[k].w;
+                let m = f[2] + damping::local(local, f[2], w0);
+                (f[0] * am, f[1] * am, w0 * c1 + m * ai)
             } else {
                 (0.0, 0.0, 0.0)
             };

@@ -36,8 +36,8 @@ pub struct Loading {
     pub relax: Option<Relax>,
     /// What the stages do when the test becomes dynamic.
     pub dynamic: Option<OnDynamic>,
-    /// Global damping for the stages (fraction of 2/Δt_crit; None: keep the sample's).
-    pub damping: Option<f64>,
+    /// Global damping for the stages (None: keep the sample's).
+    pub damping: Option<disco_dem::engine::damping::Damping>,
 }
 
 impl Loading {
