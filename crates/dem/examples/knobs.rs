@@ -93,7 +93,14 @@ fn main() {
     println!("eps_t,phi,phi_b,gamma_all,gamma,e,a,ratio,mean_ratio,damp_frac,ke_el,sn_err,cycle,wall,inertial");
     let t = Instant::now();
     loop {
-        match run.advance(u64::MAX).unwrap() {
+        let ev = match run.advance(u64::MAX) {
+            Ok(e) => e,
+            Err(e) => {
+                println!("# error at cycle {}: {e}", run.cycle());
+                break;
+            }
+        };
+        match ev {
             Event::Extract(_) => {
                 let m = run.measure_now();
                 let q = m.indicators;
