@@ -79,7 +79,7 @@ pub struct Claimed {
 /// How an attempt ended, for [`finish`].
 #[derive(Debug, Clone)]
 pub enum Outcome {
-    Done { summary: JobSummary, cycle: u64 },
+    Done { summary: Box<JobSummary>, cycle: u64 },
     Interrupted { cycle: u64 },
     Failed { error: String, retry: bool },
 }

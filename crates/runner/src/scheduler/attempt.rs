@@ -110,7 +110,7 @@ async fn outcome_of(sh: &Shared, id: &str, ran: Ran, cycle: u64) -> Result<Outco
     Ok(match ran {
         Ok(Ok(Ok(summary))) => match sh.writer.flush(Some(id)).await? {
             Some(e) => Outcome::Failed { error: format!("storing results failed: {e}"), retry: true },
-            None => Outcome::Done { summary, cycle },
+            None => Outcome::Done { summary: Box::new(summary), cycle },
         },
         Ok(Ok(Err(JobError::Interrupted))) => Outcome::Interrupted { cycle },
         Ok(Ok(Err(JobError::Fatal(e)))) => Outcome::Failed { error: e, retry: false },
