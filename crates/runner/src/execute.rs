@@ -4,12 +4,13 @@
 //!
 //! Rates and cycle counts. Campaign strain rates are strain per cycle at the standard time
 //! step (0.2 of the critical step (4.15)) of soft discs; `cycles_scale` (e.g. √10 for stiff
-//! discs) divides them, and the fidelity changes the time step and the loading rate. So the
-//! physical rate per unit time of a stage is
-//!   ε̇ = rate / (0.2 Δt_crit) / cycles_scale × fidelity.rate_factor,
+//! discs) divides them, and the job's numerical settings ([`crate::numerics::Numerics`], its
+//! fidelity preset with the campaign's overrides) change the time step and the loading rate.
+//! So the physical rate per unit time of a stage is
+//!   ε̇ = rate / (0.2 Δt_crit) / cycles_scale × rate_factor,
 //! and every cycle count (end conditions, ramps, extract intervals) is multiplied by
-//!   (0.2 / fidelity.frac) × cycles_scale / fidelity.rate_factor,
-//! so a stage covers the same strain, with the same number of extracts, at every fidelity.
+//!   (0.2 / dt_fraction) × cycles_scale / rate_factor,
+//! so a stage covers the same strain, with the same number of extracts, at every setting.
 //!
 //! Determinism: the whole test state (`TestRun`: world, apparatus, stage position, pending
 //! events) plus the extracts kept for the summary is the checkpoint; the test does not depend
@@ -17,7 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use disco_dem::apparatus::measure::{Measurement, contact_vectors};
+use disco_dem::apparatus::measure::{Measurement, contact_vectors, strain_invariants};
+use disco_dem::engine::damping::Damping;
 use disco_dem::apparatus::control::BoundaryMotion;
 use disco_dem::prep::sample::{self, Sample};
 use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
@@ -31,19 +33,17 @@ use disco_fabric::ContactVector;
 
 use crate::executor::{CheckError, Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
+use crate::numerics::{self, FRAC_RATES, RANGES};
 use crate::snapshot::{self, Snapshot};
-use crate::spec::{Fidelity, JobSpec, SAMPLE_FORMAT, StageSpec};
-use crate::summary::{SteadyRule, summarise};
+use crate::spec::{JobSpec, SAMPLE_FORMAT, StageSpec};
+use crate::summary::summarise;
 
 /// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
 const SLICE: u64 = 500;
-/// Time-step fraction the campaign's per-cycle rates refer to.
-const FRAC_STANDARD: f64 = 0.2;
+/// Time-step fraction the campaign's per-cycle rates refer to (and samples are made at).
+const FRAC_STANDARD: f64 = FRAC_RATES;
 /// Default disc density (thesis units).
 const DENSITY: f64 = 1.0;
-/// Global damping while loading, as a fraction of 2/Δt_crit (measured in the apparatus tests:
-/// holds σn within 0.5% under pure shear; 0.01 let it stray 1.06%, 0.1 0.9%).
-const LOADING_DAMPING: f64 = 0.03;
 /// Servo integral time, cycles.
 const SERVO_INTEGRAL_CYCLES: u64 = 1000;
 /// Stage cycle cap when the campaign gives none.
@@ -54,25 +54,6 @@ const DEFAULT_MAX_CYCLES: u64 = 20_000_000;
 const MAX_EXTRACTS: u64 = 1_000_000;
 /// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
 const MAX_HISTOGRAM_ROWS: u64 = 50_000_000;
-
-/// What a fidelity level means.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FidelityPlan {
-    /// Δt as a fraction of the critical step (4.15).
-    pub frac: f64,
-    /// Multiplier on the loading rate (2 = twice as fast, half the cycles).
-    pub rate_factor: f64,
-}
-
-impl FidelityPlan {
-    pub fn of(f: Fidelity) -> Self {
-        match f {
-            Fidelity::Draft => FidelityPlan { frac: 0.25, rate_factor: 2.0 },
-            Fidelity::Standard => FidelityPlan { frac: FRAC_STANDARD, rate_factor: 1.0 },
-            Fidelity::Reference => FidelityPlan { frac: 0.1, rate_factor: 0.5 },
-        }
-    }
-}
 
 /// The executor state that is checkpointed.
 #[derive(Serialize, Deserialize)]
@@ -115,7 +96,7 @@ fn sizes_of(job: &JobSpec) -> Result<Vec<(f64, usize)>, JobError> {
 /// (a static packing does not depend on the step it was made with, and sharing it keeps
 /// fidelities comparable); the job's own step is set after loading.
 fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
-    let mut spec = sample::SampleSpec::thesis(sizes_of(job)?, job.material.mu, job.sample.seed);
+    let mut spec = sample::SampleSpec::thesis(sizes_of(job)?, job.prep_mu(), job.sample.seed);
     spec.density = job.material.density.unwrap_or(DENSITY);
     spec.kn_r = job.material.kn_r;
     spec.ks_over_kn = job.material.ks_over_kn;
@@ -159,14 +140,14 @@ fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobE
 
 /// The dem stage for one campaign stage.
 fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
-    let plan = FidelityPlan::of(job.fidelity);
+    let num = &job.numerics;
     let scale = job.cycles_scale.max(f64::MIN_POSITIVE);
-    let per_time = plan.rate_factor / (dt_standard * scale);
-    let cycles = |n: u64| ((n as f64) * (FRAC_STANDARD / plan.frac) * scale / plan.rate_factor).round().max(1.0) as u64;
+    let per_time = num.rate_factor / (dt_standard * scale);
+    let cycles = |n: u64| ((n as f64) * (FRAC_STANDARD / num.dt_fraction) * scale / num.rate_factor).round().max(1.0) as u64;
     let r = st.strain_rate;
     let rate = [[r.e11 * per_time, r.e12 * per_time], [r.e12 * per_time, r.e22 * per_time]];
     let mut servos = Vec::new();
-    let mut gain = suggested_gain(job.sample.sigma_n, job.material.kn_r, dt);
+    let mut gain = suggested_gain(job.sample.sigma_n, job.material.kn_r, dt) * num.servo_gain;
     if let Some(s) = &st.servo {
         let ramp = s.ramp_cycles.map(cycles);
         let servo = |c: Component, t: f64| match ramp {
@@ -180,7 +161,7 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
         }
         if let Some(g) = s.gain {
             // Campaign gains are per cycle at the standard step, like the rates.
-            gain = g * per_time;
+            gain = g * per_time * num.servo_gain;
         }
     }
     let mut until = Vec::new();
@@ -231,7 +212,7 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
         extract_every: cycles(every),
         relax: (st.relax || job.extract.relax).then(Relax::default),
         mu: st.mu,
-        damping: Some(disco_dem::engine::damping::Damping::absolute(LOADING_DAMPING)),
+        damping: Some(Damping { form: num.damping, coefficient: num.alpha }),
         // Whether the sample became dynamic is judged by the test (dem's DynamicRule, at
         // extracts, counted across stages); the stage says whether that stops the test.
         dynamic: st.stop_if_dynamic.then_some(OnDynamic::Stop),
@@ -256,14 +237,33 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
 /// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
 /// dem stages of its load path, validated.
 fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
-    world.set_time_step_fraction(FidelityPlan::of(job.fidelity).frac).map_err(fatal)?;
+    job.numerics.validate().map_err(fatal)?;
+    world.set_time_step_fraction(job.numerics.dt_fraction).map_err(fatal)?;
     let (crit, _) = world.critical_time_step();
+    let beta = job.material.beta.unwrap_or(0.0);
+    if beta > job.numerics.beta_max(crit) {
+        return Err(fatal(format!(
+            "contact damping β = {beta:e} is above {:e}, where the explicit dashpot becomes unstable at \
+             dt_fraction {} (β ≤ (1 − f²) Δt_crit / (2f), Δt_crit = {crit:e})",
+            job.numerics.beta_max(crit),
+            job.numerics.dt_fraction
+        )));
+    }
     let dt_standard = FRAC_STANDARD * crit;
     let dt = world.params().dt;
     let stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
+    let (rho, d_mean) = mean_density_and_diameter(world);
     for s in &stages {
         // dt-dependent quantities were computed with the world's Δt; per-time rates too.
         s.validate().map_err(fatal)?;
+        let i = numerics::inertial_number(strain_invariants(&s.control.rate).eps_t, d_mean, rho, job.sample.sigma_n);
+        if i > RANGES.inertial_max {
+            return Err(fatal(format!(
+                "stage '{}': the loading rate gives inertial number I = {i:.2e}, above {:.0e}: {} — lower the \
+                 strain rate or rate_factor",
+                s.name, RANGES.inertial_max, RANGES.inertial_why
+            )));
+        }
     }
     Ok(stages)
 }
@@ -282,6 +282,19 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
     Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
+}
+
+/// Density and mean diameter of a scene's discs (for the inertial number).
+fn mean_density_and_diameter(w: &disco_dem::World) -> (f64, f64) {
+    let (mut m, mut a, mut d) = (0.0, 0.0, 0.0);
+    for &t in &w.discs().ty {
+        let t = &w.types()[t as usize];
+        m += t.mass();
+        a += std::f64::consts::PI * t.radius * t.radius;
+        d += 2.0 * t.radius;
+    }
+    let n = w.discs().len().max(1) as f64;
+    (if a > 0.0 { m / a } else { 0.0 }, d / n)
 }
 
 fn opt(x: f64) -> Option<f64> {
@@ -427,10 +440,12 @@ impl Executor for PhysicsExecutor {
         let spec = sample_spec(job).map_err(|e| CheckError { stage: None, setting: Some("sample"), reason: e.to_string() })?;
         let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
         let (crit, _) = world.critical_time_step();
-        let plan = FidelityPlan::of(job.fidelity);
-        stability::contact_damping(m.beta.unwrap_or(0.0), crit, plan.frac).map_err(named)?;
-        stability::time_step_fraction(plan.frac).map_err(named)?;
-        stability::global_damping(LOADING_DAMPING, plan.frac, Relax::default().damping_factor).map_err(named)?;
+        let num = &job.numerics;
+        stability::contact_damping(m.beta.unwrap_or(0.0), crit, num.dt_fraction).map_err(named)?;
+        stability::time_step_fraction(num.dt_fraction).map_err(named)?;
+        if num.damping != numerics::DampingForm::Local {
+            stability::global_damping(num.alpha, num.dt_fraction, Relax::default().damping_factor).map_err(named)?;
+        }
         let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;
         let dt = world.params().dt;
         let (mut extracts, bins) = (0u64, u64::from(job.extract.bins.max(1)));
@@ -450,7 +465,7 @@ impl Executor for PhysicsExecutor {
             let servo_gain = (!c.servos.is_empty()).then_some(gain);
             stability::loading_rate(rate * dt, servo_gain).map_err(at(Some(k), key))?;
             if !c.servos.is_empty() {
-                stability::boundary_response(job.sample.sigma_n, m.kn_r, plan.frac, rate * dt, n).map_err(at(Some(k), key))?;
+                stability::boundary_response(job.sample.sigma_n, m.kn_r, num.dt_fraction, rate * dt, n).map_err(at(Some(k), key))?;
             }
             // Its cycle cap (or a cycle count that ends it) bounds what a stage can store,
             // whatever else ends it.
@@ -533,7 +548,7 @@ impl Executor for PhysicsExecutor {
                     let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
                     if let Some(k) = external
                         && st.run.stage == m.stage
-                        && summarise(&st.extracts, &SteadyRule::default()).phi_inf_deg.is_some()
+                        && summarise(&st.extracts, &job.steady).phi_inf_deg.is_some()
                     {
                         st.run.end_stage_external(k).map_err(fatal)?;
                     }
@@ -585,6 +600,6 @@ impl Executor for PhysicsExecutor {
         sink.progress(now, now);
         // (Since this process took the job up, if it resumed one.)
         tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
-        Ok(summarise(&st.extracts, &SteadyRule::default()))
+        Ok(summarise(&st.extracts, &job.steady))
     }
 }

@@ -3,7 +3,9 @@
 //!
 //! Layout, one idea per module:
 //! - [`campaign`]: TOML campaign files, validation with `file:line:col`, expansion into jobs;
-//! - [`spec`]: the fully resolved [`spec::JobSpec`] stored with each job;
+//! - [`spec`]: the fully resolved [`spec::JobSpec`] stored with each job; [`numerics`]: its
+//!   numerical knobs, their presets (the fidelities) and stable ranges;
+//! - [`summary`]: φ_max and the steady-state rule (its only owner);
 //! - [`identity`]: stable job ids (canonical JSON + FNV-1a);
 //! - [`results`]: rows the executor produces ([`results::Extract`], histograms, summary);
 //! - [`executor`]: the [`executor::Executor`] / [`executor::JobSink`] contract;
@@ -27,6 +29,7 @@ pub mod executor;
 pub mod fsguard;
 pub mod identity;
 pub mod ingest;
+pub mod numerics;
 pub mod query;
 pub mod queue;
 pub mod results;

@@ -9,6 +9,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::numerics::Numerics;
+use crate::summary::SteadyRule;
+
 /// How much effort a job spends; the executor maps this to sample size / cycle budgets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -68,6 +71,10 @@ pub struct SampleSpec {
     pub k0: f64,
     /// Seed of sample generation.
     pub seed: u64,
+    /// Friction the sample is compacted with (its last compaction stage). `None`: the job's μ,
+    /// one sample per μ. Set: one dense sample, prepared once, sheared under each job's μ —
+    /// the thesis's way (`[sample] policy = "shared"`).
+    pub prep_mu: Option<f64>,
 }
 
 impl SampleSpec {
@@ -222,6 +229,11 @@ pub struct JobSpec {
     pub extract: ExtractSpec,
     /// Multiplier on cycle counts (and divisor of strain rates), see [`StageSpec`].
     pub cycles_scale: f64,
+    /// The numerical settings the job runs with: `fidelity`'s preset with any knob the
+    /// campaign overrides ([`crate::numerics`]).
+    pub numerics: Numerics,
+    /// The steady-state rule the job's φ_∞ is judged by ([`crate::summary`]).
+    pub steady: SteadyRule,
     /// The parameters the campaign set for this job (matrix and job rows), as given; for
     /// `check`/`export`. Not part of identity (their effect is in the fields above).
     pub params: BTreeMap<String, serde_json::Value>,
@@ -233,8 +245,8 @@ pub struct JobSpec {
 /// homothetic; one sample serves every fidelity; `Packing` gained `volume_in`, the report
 /// `core_stress_ratio`. 3: the engine's stored pair forces are (Fn, Fs); the frictionless
 /// stages are stored on their own (`frictionless-<hash>-v3`) and shared by samples that
-/// differ only in μ or K0.
-pub const SAMPLE_FORMAT: u32 = 3;
+/// differ only in μ or K0. 4: `World` records its damping form and reference field.
+pub const SAMPLE_FORMAT: u32 = 4;
 
 impl JobSpec {
     /// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation
@@ -255,13 +267,19 @@ impl JobSpec {
         crate::identity::hash_hex(&v, 12)
     }
 
+    /// The friction the job's sample is compacted with: the shared sample's, else the job's.
+    pub fn prep_mu(&self) -> f64 {
+        self.sample.prep_mu.unwrap_or(self.material.mu)
+    }
+
     /// Key of the prepared sample this job starts from (`samples.key`): a hash of the sample
     /// spec and of the contact stiffness and density it is compacted with, then the friction
-    /// coefficient μ and [`SAMPLE_FORMAT`]: `<hash>-mu<μ>-v<format>`. μ is part of the key
-    /// because the last compaction stage (equilibrium with friction) runs at the job's μ, so
-    /// samples for different μ differ. The fidelity is not: every fidelity starts from the same
-    /// sample (prepared at the standard step), so comparing fidelities measures the loading,
-    /// not sample-to-sample scatter.
+    /// it is compacted with ([`JobSpec::prep_mu`]) and [`SAMPLE_FORMAT`]:
+    /// `<hash>-mu<μ>-v<format>`. That μ is part of the key because the last compaction stage
+    /// (equilibrium with friction) runs at it, so samples for different μ differ. The
+    /// numerical settings are not: every fidelity starts from the same sample (prepared at the
+    /// standard step), so comparing fidelities measures the loading, not sample-to-sample
+    /// scatter.
     pub fn sample_key(&self) -> String {
         let v = serde_json::json!({
             "sample": self.sample.identity_value(),
@@ -269,6 +287,6 @@ impl JobSpec {
             "ks_over_kn": self.material.ks_over_kn,
             "density": self.material.density,
         });
-        format!("{}-mu{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&v, 16), self.material.mu)
+        format!("{}-mu{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&v, 16), self.prep_mu())
     }
 }

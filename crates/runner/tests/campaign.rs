@@ -132,7 +132,7 @@ fn matrix_4x2x2_plus_3_rows_is_19_jobs_with_stable_ids() {
     assert_eq!(t.rows.len(), 19);
 }
 
-const PINNED: &[(&str, &str)] = &[("1003", "1ce40fc3b18d"), ("1011", "bdc565cc0887")];
+const PINNED: &[(&str, &str)] = &[("1003", "d5335e966254"), ("1011", "1f3ce88d6e71")];
 
 fn one_job(extra_job: &str) -> Campaign {
     parse(&format!("{BASE}\n[[job]]\nload_path = \"pure-shear\"\n{extra_job}\n")).unwrap()
@@ -325,4 +325,67 @@ fn snapshot_schedules_parse_and_leave_other_ids_alone() {
         assert_eq!(l, line_of(&with, &format!("snapshots = {bad}")), "{bad}: {m}");
         assert!(m.contains("snapshots") && m.contains("stage_end"), "{bad}: {m}");
     }
+}
+
+#[test]
+fn numerical_knobs_override_the_preset_and_are_part_of_the_job() {
+    use disco_runner::numerics::{DampingForm, Numerics};
+    // BASE is a draft campaign: no override gives the draft preset exactly.
+    let plain = one_job("");
+    assert_eq!(plain.jobs[0].numerics, Numerics::preset(Fidelity::Draft));
+    // One knob per job row, the rest from the preset; every change is another job.
+    let j = one_job("alpha = 0.01\ndamping = \"mean-strain\"");
+    let n = j.jobs[0].numerics;
+    assert_eq!((n.damping, n.alpha), (DampingForm::MeanStrain, 0.01));
+    assert_eq!(n.dt_fraction, Numerics::preset(Fidelity::Draft).dt_fraction);
+    assert_ne!(j.jobs[0].id, plain.jobs[0].id);
+    // A [numerics] table sets them for every job; a job row still overrides it.
+    let src = format!("{BASE}\n[numerics]\ndt_fraction = 0.1\nrate_factor = 0.5\n[[job]]\nload_path = \"pure-shear\"\nrate_factor = 0.25\n");
+    let c = parse(&src).unwrap();
+    assert_eq!((c.jobs[0].numerics.dt_fraction, c.jobs[0].numerics.rate_factor), (0.1, 0.25));
+    // [steady] settings reach the job's rule.
+    let c = parse(&format!("{BASE}\n[steady]\nmin_eps_t = 0.15\nmin_span = 0.05\n[[job]]\nload_path = \"pure-shear\"\n")).unwrap();
+    assert_eq!((c.jobs[0].steady.min_eps_t, c.jobs[0].steady.min_span), (0.15, 0.05));
+}
+
+#[test]
+fn knobs_outside_their_stable_range_are_refused_where_they_are_written() {
+    let src = format!("{BASE}\n[[job]]\nload_path = \"pure-shear\"\ndt_fraction = 0.7\n");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "dt_fraction = 0.7"), "{m}");
+    assert!(m.contains("dt_fraction = 0.7") && m.contains("servo"), "{m}");
+    let src = format!("{BASE}\n[numerics]\nservo_gain = 100\n[[job]]\nload_path = \"pure-shear\"\n");
+    let (l, _, m) = err_at(&src);
+    assert_eq!(l, line_of(&src, "servo_gain = 100"), "{m}");
+    assert!(m.contains("oscillates"), "{m}");
+    let src = format!("{BASE}\n[numerics]\ndamping = \"viscous\"\n");
+    let (_, _, m) = err_at(&src);
+    assert!(m.contains("\"absolute\", \"mean-strain\", \"local\""), "{m}");
+    let src = format!("{BASE}\n[numerics]\nspeed = 2\n");
+    let (_, _, m) = err_at(&src);
+    assert!(m.contains("unknown key `speed` in [numerics]"), "{m}");
+    let src = format!("{BASE}\n[steady]\nbatches = 1\n[[job]]\nload_path = \"pure-shear\"\n");
+    let (_, _, m) = err_at(&src);
+    assert!(m.contains("batches"), "{m}");
+}
+
+#[test]
+fn a_shared_sample_is_one_sample_for_every_friction() {
+    let shared = format!(
+        "{}\n[[matrix]]\nload_path = \"pure-shear\"\nmu = [0, 0.25, 0.5]\n",
+        BASE.replace("sigma_n = -2.0e6\n", "sigma_n = -2.0e6\npolicy = \"shared\"\nprep_mu = 0.5\n")
+    );
+    let c = parse(&shared).unwrap();
+    let keys: std::collections::BTreeSet<String> = c.jobs.iter().map(|j| j.sample_key()).collect();
+    assert_eq!(keys.len(), 1, "{keys:?}");
+    assert!(c.jobs.iter().all(|j| j.prep_mu() == 0.5));
+    // The default: one sample per μ.
+    let per_mu = parse(&format!("{BASE}\n[[matrix]]\nload_path = \"pure-shear\"\nmu = [0, 0.25, 0.5]\n")).unwrap();
+    let keys: std::collections::BTreeSet<String> = per_mu.jobs.iter().map(|j| j.sample_key()).collect();
+    assert_eq!(keys.len(), 3);
+    // A shared policy without its friction, or a friction without the policy, is refused.
+    let (_, _, m) = err_at(&shared.replace("prep_mu = 0.5\n", ""));
+    assert!(m.contains("needs `prep_mu`"), "{m}");
+    let (_, _, m) = err_at(&shared.replace("policy = \"shared\"\n", ""));
+    assert!(m.contains("set `policy = \"shared\"`"), "{m}");
 }

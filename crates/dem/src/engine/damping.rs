@@ -40,6 +40,7 @@ type Tensor = [[f64; 2]; 2];
 
 /// What the global damping acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum DampingForm {
     /// DISC's mass-proportional damping of the absolute velocity (4.10).
     #[default]

@@ -10,7 +10,9 @@ use super::params::{Params, defaults, snapshots_of};
 use super::raw::RawFile;
 use super::sample::{FileCache, check_named, is_file, read_file};
 use super::stages::{StageSites, flatten_stages, resolve_stage};
+use crate::numerics::{DampingForm, Numerics};
 use crate::spec::{ExtractSpec, Fidelity, JobSpec, MaterialSpec, RadiusClass, SampleSpec};
+use crate::summary::SteadyRule;
 
 fn toml_to_json(v: &Value) -> serde_json::Value {
     serde_json::to_value(v).unwrap_or(serde_json::Value::Null)
@@ -83,6 +85,26 @@ pub(super) fn build_job(
         check_named(ctx, sample_span, &source)?;
         (None, None)
     };
+    // Sample policy: one sample per μ (its last compaction stage at the job's friction), or
+    // one shared dense sample compacted at `prep_mu` and sheared under each job's μ.
+    let span_of = |k: &str| p.get(k).map(|(_, s)| s.clone()).unwrap_or_else(|| row_span.clone());
+    let prep_mu = match (text("sample_policy").as_deref(), num("prep_mu")) {
+        (Some("shared"), Some(m)) => Some(m),
+        (Some("shared"), None) => {
+            return Err(ctx.err(
+                Some(span_of("sample_policy")),
+                "policy = \"shared\" needs `prep_mu`, the friction the one sample is compacted with",
+            ));
+        }
+        (_, Some(_)) => {
+            return Err(ctx.err(
+                Some(span_of("prep_mu")),
+                "`prep_mu` is the shared sample's friction: set `policy = \"shared\"` too (the default, \"per-mu\", \
+                 compacts each job's sample at its own μ)",
+            ));
+        }
+        _ => None,
+    };
     let sample = SampleSpec {
         radii,
         source,
@@ -91,6 +113,7 @@ pub(super) fn build_job(
         sigma_n,
         k0,
         seed: int("sample_seed").unwrap_or(seed),
+        prep_mu,
     };
     let material = MaterialSpec {
         mu,
@@ -110,6 +133,31 @@ pub(super) fn build_job(
     let fidelity = fidelity_override
         .or_else(|| text("fidelity").and_then(|f| Fidelity::parse(&f)))
         .unwrap_or_default();
+    // Numerical knobs: the fidelity's preset, any of them overridden.
+    let preset = Numerics::preset(fidelity);
+    let numerics = Numerics {
+        damping: text("damping").and_then(|d| DampingForm::parse(&d)).unwrap_or(preset.damping),
+        alpha: num("alpha").unwrap_or(preset.alpha),
+        dt_fraction: num("dt_fraction").unwrap_or(preset.dt_fraction),
+        rate_factor: num("rate_factor").unwrap_or(preset.rate_factor),
+        servo_gain: num("servo_gain").unwrap_or(preset.servo_gain),
+    };
+    numerics.validate().map_err(|m| {
+        let key = ["alpha", "dt_fraction", "servo_gain", "rate_factor"].into_iter().find(|k| m.starts_with(k));
+        ctx.err(Some(key.map_or_else(|| row_span.clone(), span_of)), m)
+    })?;
+    let d = SteadyRule::default();
+    let steady = SteadyRule {
+        min_eps_t: num("steady_min_eps_t").unwrap_or(d.min_eps_t),
+        min_span: num("steady_min_span").unwrap_or(d.min_span),
+        min_extracts: int("steady_min_extracts").map_or(d.min_extracts, |n| n as usize),
+        tol_ratio: num("steady_tol_ratio").unwrap_or(d.tol_ratio),
+        tol_gamma: num("steady_tol_gamma").unwrap_or(d.tol_gamma),
+        tol_e: num("steady_tol_e").unwrap_or(d.tol_e),
+        tol_a: num("steady_tol_a").unwrap_or(d.tol_a),
+        batches: int("steady_batches").map_or(d.batches, |n| n as usize),
+    };
+    steady.validate().map_err(|m| ctx.err(Some(row_span.clone()), m))?;
     let raw_stages = flatten_stages(ctx, &raw.load_paths, &lp, 0)?;
     let mut stages = Vec::new();
     let mut stage_sites = Vec::new();
@@ -135,6 +183,8 @@ pub(super) fn build_job(
         stages,
         extract,
         cycles_scale: num("cycles_scale").unwrap_or(defaults::CYCLES_SCALE),
+        numerics,
+        steady,
         params,
     };
     spec.id = spec.identity();

@@ -2,7 +2,7 @@
 //!
 //! Parsing is two-layered. Stages are typed serde structs with `deny_unknown_fields`, so toml
 //! reports unknown keys and wrong types with their spans. Job parameters (the defaults tables
-//! `[campaign]`, `[sample]`, `[material]`, `[extract]`, the `[[matrix]]` lists and the `[[job]]`
+//! `[campaign]`, `[sample]`, `[material]`, `[extract]`, `[numerics]`, `[steady]`, the `[[matrix]]` lists and the `[[job]]`
 //! rows) share one flat namespace (`params::PARAMS`) and are kept as `Spanned<toml::Value>` so every
 //! semantic error (μ < 0, unknown load path, unequal zip lengths…) points at the value that
 //! caused it. Every error renders as `file:line:col: message`. Nothing here touches a database,
@@ -28,7 +28,9 @@ use std::path::{Path, PathBuf};
 
 pub use error::CampaignError;
 use error::Ctx;
-use params::{EXTRACT_KEYS, MATERIAL_KEYS, Params, SAMPLE_KEYS, defaults, defaults_table, parse_radii, put};
+use params::{
+    EXTRACT_KEYS, MATERIAL_KEYS, NUMERICS_KEYS, Params, SAMPLE_KEYS, STEADY_KEYS, defaults, defaults_table, parse_radii, put,
+};
 use raw::RawFile;
 
 use crate::executor::Executor;
@@ -82,6 +84,8 @@ impl Campaign {
         defaults_table(&ctx, &mut base, "sample", SAMPLE_KEYS, &raw.sample, &["radii"])?;
         defaults_table(&ctx, &mut base, "material", MATERIAL_KEYS, &raw.material, &[])?;
         defaults_table(&ctx, &mut base, "extract", EXTRACT_KEYS, &raw.extract, &[])?;
+        defaults_table(&ctx, &mut base, "numerics", NUMERICS_KEYS, &raw.numerics, &[])?;
+        defaults_table(&ctx, &mut base, "steady", STEADY_KEYS, &raw.steady, &[])?;
         let radii = raw.sample.get("radii").map(|v| parse_radii(&ctx, v)).transpose()?;
         if let Some(t) = &raw.slurm {
             crate::slurm::config::validate(t).map_err(|(span, msg)| ctx.err(span, format!("[slurm]: {msg}")))?;

@@ -45,6 +45,8 @@ pub(super) enum Kind {
     Fidelity,
     /// `"none"`, `"stage_end"`, `"all"`, an integer k > 0 or a list of strains εt ≥ 0.
     Snapshots,
+    /// One of these words.
+    Choice(&'static [&'static str]),
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -77,6 +79,21 @@ pub(super) const PARAMS: &[(&str, Kind)] = &[
     ("bins", Kind::Int { positive: true }),
     ("snapshots", Kind::Snapshots),
     ("cycles_scale", Kind::Num(Rule::Positive)),
+    ("sample_policy", Kind::Choice(&["per-mu", "shared"])),
+    ("prep_mu", Kind::Num(Rule::NonNegative)),
+    ("damping", Kind::Choice(&["absolute", "mean-strain", "local"])),
+    ("alpha", Kind::Num(Rule::NonNegative)),
+    ("dt_fraction", Kind::Num(Rule::Positive)),
+    ("rate_factor", Kind::Num(Rule::Positive)),
+    ("servo_gain", Kind::Num(Rule::Positive)),
+    ("steady_min_eps_t", Kind::Num(Rule::NonNegative)),
+    ("steady_min_span", Kind::Num(Rule::Positive)),
+    ("steady_min_extracts", Kind::Int { positive: true }),
+    ("steady_tol_ratio", Kind::Num(Rule::Positive)),
+    ("steady_tol_gamma", Kind::Num(Rule::Positive)),
+    ("steady_tol_e", Kind::Num(Rule::Positive)),
+    ("steady_tol_a", Kind::Num(Rule::Positive)),
+    ("steady_batches", Kind::Int { positive: true }),
 ];
 
 /// Keys of the defaults tables and the parameter each sets.
@@ -86,6 +103,8 @@ pub(super) const SAMPLE_KEYS: &[(&str, &str)] = &[
     ("sigma_n", "sigma_n"),
     ("k0", "k0"),
     ("seed", "sample_seed"),
+    ("policy", "sample_policy"),
+    ("prep_mu", "prep_mu"),
 ];
 pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
     ("mu", "mu"),
@@ -97,6 +116,25 @@ pub(super) const MATERIAL_KEYS: &[(&str, &str)] = &[
 ];
 pub(super) const EXTRACT_KEYS: &[(&str, &str)] =
     &[("every", "extract_every"), ("relax", "relax"), ("bins", "bins"), ("snapshots", "snapshots")];
+/// `[numerics]`: overrides of the fidelity preset's knobs ([`crate::numerics`]).
+pub(super) const NUMERICS_KEYS: &[(&str, &str)] = &[
+    ("damping", "damping"),
+    ("alpha", "alpha"),
+    ("dt_fraction", "dt_fraction"),
+    ("rate_factor", "rate_factor"),
+    ("servo_gain", "servo_gain"),
+];
+/// `[steady]`: the steady-state rule's settings ([`crate::summary::SteadyRule`]).
+pub(super) const STEADY_KEYS: &[(&str, &str)] = &[
+    ("min_eps_t", "steady_min_eps_t"),
+    ("min_span", "steady_min_span"),
+    ("min_extracts", "steady_min_extracts"),
+    ("tol_ratio", "steady_tol_ratio"),
+    ("tol_gamma", "steady_tol_gamma"),
+    ("tol_e", "steady_tol_e"),
+    ("tol_a", "steady_tol_a"),
+    ("batches", "steady_batches"),
+];
 
 /// Upper bounds of sizes a file can ask for, checked where they are written (before anything
 /// is allocated), with the reason.
@@ -178,6 +216,13 @@ pub(super) fn check_param(name: &str, v: &Value) -> Result<Value, String> {
                 Err(format!("`{name}` must be {what}, found {x}"))
             }
         }
+        Kind::Choice(words) => match v {
+            Value::String(s) if words.contains(&s.as_str()) => Ok(v.clone()),
+            _ => Err(format!(
+                "`{name}` must be one of {}",
+                words.iter().map(|w| format!("\"{w}\"")).collect::<Vec<_>>().join(", ")
+            )),
+        },
         Kind::Fidelity => match v {
             Value::String(s) if Fidelity::parse(s).is_some() => Ok(v.clone()),
             _ => Err(format!("`{name}` must be one of \"draft\", \"standard\", \"reference\"")),

@@ -21,6 +21,10 @@ pub(super) struct RawFile {
     #[serde(default)]
     pub extract: BTreeMap<String, Spanned<Value>>,
     #[serde(default)]
+    pub numerics: BTreeMap<String, Spanned<Value>>,
+    #[serde(default)]
+    pub steady: BTreeMap<String, Spanned<Value>>,
+    #[serde(default)]
     pub load_paths: BTreeMap<String, RawLoadPath>,
     #[serde(default)]
     pub matrix: Vec<Spanned<RawMatrix>>,

@@ -1,0 +1,169 @@
+//! The numerical settings of a job — every knob that is a choice of the method rather than of
+//! the material — their presets (`fidelity = "draft" | "standard" | "reference"`), and the
+//! ranges in which each is stable. This is the one place those ranges live (the executor, the
+//! campaign checks and the extremes tests read them from here); `docs/numerics.md` gives the
+//! measurements behind every number.
+//!
+//! A job records the preset it started from and the resolved settings (both part of its id), so
+//! `disco query` can say how each row was computed, and a campaign may override any single knob
+//! of a preset (`[numerics]`, or per job).
+
+use serde::{Deserialize, Serialize};
+
+pub use disco_dem::engine::damping::DampingForm;
+
+use crate::spec::Fidelity;
+
+/// The numerical knobs of a job, resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Numerics {
+    /// What global damping acts on while loading ([`DampingForm`]).
+    pub damping: DampingForm,
+    /// Its coefficient: for the viscous forms a fraction of 2/Δt_crit (α = alpha · 2/Δt_crit,
+    /// (4.10), (4.15)), for `local` PFC's α_l.
+    pub alpha: f64,
+    /// Δt as a fraction of the critical step (4.15).
+    pub dt_fraction: f64,
+    /// Multiplier on the campaign's strain rates (2 = twice as fast, half the cycles).
+    pub rate_factor: f64,
+    /// Multiplier on the servo gain (the suggested gain, or the campaign's).
+    pub servo_gain: f64,
+}
+
+/// Time-step fraction the campaign's per-cycle rates and cycle counts refer to.
+pub const FRAC_RATES: f64 = 0.2;
+
+impl Numerics {
+    /// The settings of a preset. Chosen from the convergence study (`scripts/tradeoff.sh`,
+    /// `docs/numerics.md`): `reference` is the most careful setting that was run (slowest
+    /// loading, smallest step, no global damping); `standard` the cheapest setting whose φ_∞
+    /// and γ_∞ were within the seed scatter of `reference`; `draft` the cheapest within the
+    /// draft error budget stated there.
+    pub fn preset(f: Fidelity) -> Numerics {
+        let n = |damping, alpha, dt_fraction, rate_factor| Numerics { damping, alpha, dt_fraction, rate_factor, servo_gain: 1.0 };
+        match f {
+            Fidelity::Draft => n(DampingForm::Absolute, 0.003, 0.25, 2.0),
+            Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
+            Fidelity::Reference => n(DampingForm::Absolute, 0.0, 0.1, 0.25),
+        }
+    }
+
+    /// Check every knob against its stable range (see [`RANGES`]).
+    pub fn validate(&self) -> Result<(), String> {
+        let r = &RANGES;
+        // (0, hi], or [0, hi] with `zero`.
+        let inside = |name: &str, v: f64, zero: bool, hi: f64, why: &str| {
+            let lo_ok = if zero { v >= 0.0 } else { v > 0.0 };
+            if v.is_finite() && lo_ok && v <= hi {
+                return Ok(());
+            }
+            Err(format!("{name} = {v} is outside {}0, {hi}]: {why}", if zero { "[" } else { "(" }))
+        };
+        let (hi, why) = match self.damping {
+            DampingForm::Local => (r.local_alpha_max, r.local_alpha_why),
+            _ => (r.viscous_alpha_max, r.viscous_alpha_why),
+        };
+        inside("alpha", self.alpha, true, hi, why)?;
+        inside("dt_fraction", self.dt_fraction, false, r.dt_fraction_max, r.dt_fraction_why)?;
+        inside("servo_gain", self.servo_gain, false, r.servo_gain_max, r.servo_gain_why)?;
+        inside("rate_factor", self.rate_factor, false, f64::MAX, "the loading rate factor must be > 0")?;
+        Ok(())
+    }
+
+    /// The contact damping β (time) above which the explicit dashpot is unstable at this
+    /// step: β ≤ (1 − f²) Δt_crit / (2f) for time-step fraction f. (Central differences of a
+    /// damped oscillator are stable for ωΔt/2 ≤ √(1 + ζ²) − ζ, ζ = βω/2; the stiffest pair has
+    /// ω = 2/Δt_crit, so ωΔt/2 = f.)
+    pub fn beta_max(&self, crit: f64) -> f64 {
+        let f = self.dt_fraction;
+        (1.0 - f * f) * crit / (2.0 * f)
+    }
+}
+
+/// The stable ranges of the knobs, with why (measured on 1000-disc pure-shear tests at μ = 0.5,
+/// `crates/dem/examples/knobs.rs`; `docs/numerics.md` has the runs).
+pub struct Ranges {
+    pub viscous_alpha_max: f64,
+    pub viscous_alpha_why: &'static str,
+    pub local_alpha_max: f64,
+    pub local_alpha_why: &'static str,
+    pub dt_fraction_max: f64,
+    pub dt_fraction_why: &'static str,
+    pub servo_gain_max: f64,
+    pub servo_gain_why: &'static str,
+    /// Largest inertial number I = ε̇t d̄ √(ρ/|σn|) of a stage's prescribed rate.
+    pub inertial_max: f64,
+    pub inertial_why: &'static str,
+}
+
+pub const RANGES: Ranges = Ranges {
+    viscous_alpha_max: 0.3,
+    viscous_alpha_why: "measured, α = 0.1 already puts 0.46 (absolute) or 0.42 (mean-strain) of |σn| into the damping \
+                        body force and mean-strain damping at 0.3 raises φ_max to 36° (19° undamped): above 0.3 the \
+                        test measures the damping, not the discs",
+    local_alpha_max: 0.9,
+    local_alpha_why: "measured, local damping at α_l = 0.9 carries 0.57 of |σn| as a body force; α_l ≥ 1 would reverse \
+                      the out-of-balance force",
+    dt_fraction_max: 0.5,
+    dt_fraction_why: "measured, the servo holds σn within 1.2% at 0.5 but strays 5% at 0.7 and 12% at 0.9 (a responsive \
+                      boundary disc's response to its own force, k Δt²/m = 4 frac², overshoots)",
+    servo_gain_max: 30.0,
+    servo_gain_why: "measured, 30× the suggested gain holds σn within 0.8%, 100× oscillates (σn off by 75%)",
+    inertial_max: 1.0e-2,
+    inertial_why: "measured, at I = 1.8e-2 the servo no longer holds σn (31% off), at 8.8e-3 within 4.4%; \
+                   quasi-static shear needs I ≲ 1e-3",
+};
+
+/// Inertial number of a deviatoric strain rate `eps_t_rate` (1/time) for discs of mean
+/// diameter `d_mean` and density `rho` at mean stress `sigma_n`: I = ε̇t d̄ √(ρ/|σn|).
+pub fn inertial_number(eps_t_rate: f64, d_mean: f64, rho: f64, sigma_n: f64) -> f64 {
+    eps_t_rate * d_mean * (rho / sigma_n.abs()).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_inside_their_ranges_and_ordered_by_cost() {
+        let [d, s, r] = [Fidelity::Draft, Fidelity::Standard, Fidelity::Reference].map(Numerics::preset);
+        for n in [d, s, r] {
+            n.validate().unwrap();
+        }
+        // Cycles per unit strain ∝ 1/(dt_fraction · rate_factor).
+        let cost = |n: Numerics| 1.0 / (n.dt_fraction * n.rate_factor);
+        assert!(cost(d) < cost(s) && cost(s) < cost(r));
+        assert!(cost(r) / cost(d) >= 5.0, "draft is at least 5× cheaper than reference");
+    }
+
+    #[test]
+    fn out_of_range_knobs_say_why() {
+        let s = Numerics::preset(Fidelity::Standard);
+        let e = Numerics { dt_fraction: 0.7, ..s }.validate().unwrap_err();
+        assert!(e.contains("dt_fraction = 0.7") && e.contains("servo holds σn"), "{e}");
+        let e = Numerics { servo_gain: 100.0, ..s }.validate().unwrap_err();
+        assert!(e.contains("oscillates"), "{e}");
+        let e = Numerics { damping: DampingForm::Local, alpha: 1.0, ..s }.validate().unwrap_err();
+        assert!(e.contains("reverse"), "{e}");
+        let e = Numerics { alpha: 0.5, ..s }.validate().unwrap_err();
+        assert!(e.contains("measures the damping"), "{e}");
+        assert!(Numerics { alpha: 0.0, ..s }.validate().is_ok());
+        assert!(Numerics { rate_factor: 0.0, ..s }.validate().is_err());
+    }
+
+    #[test]
+    fn beta_limit_is_the_damped_oscillator_s() {
+        // f = 0.2: (1 − 0.04)/(0.4) = 2.4 Δt_crit.
+        let s = Numerics::preset(Fidelity::Standard);
+        assert!((s.beta_max(1.0) - 2.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn inertial_number_of_the_shipped_rate() {
+        // ε̇t = 1e-6 per cycle of Δt = 0.2 · 6.47e-6 (thesis-1000's smallest disc): 0.77/time;
+        // d̄ = 2, ρ = 1, σn = −2e6: I = 1.1e-3.
+        let i = inertial_number(1e-6 / (0.2 * 6.47e-6), 2.0, 1.0, -2.0e6);
+        assert!((i - 1.09e-3).abs() < 1e-5, "{i}");
+    }
+}
