@@ -237,11 +237,15 @@ pub fn query_friction_angles(db: &Path, format: Format) -> anyhow::Result<()> {
 }
 
 /// `disco query --db DB extracts --job JOB`.
-pub fn query_extracts(db: &Path, job: &str, format: Format) -> anyhow::Result<()> {
+pub fn query_extracts(db: &Path, job: &str, format: Format, regime: Option<&str>) -> anyhow::Result<()> {
+    let regime = regime.map(query::Regime::parse).transpose().map_err(|e| anyhow::anyhow!("--regime: {e}"))?;
     runtime()?.block_on(async move {
         let pool = store::open_read_pool(db).await?;
-        let t = query::extracts(&pool, job).await?;
+        let mut t = query::extracts(&pool, job).await?;
         pool.close().await;
+        if let Some(r) = &regime {
+            r.flag(&mut t);
+        }
         print(&t, format);
         Ok(())
     })

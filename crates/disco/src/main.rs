@@ -5,6 +5,7 @@ mod cmd_campaign;
 mod cmd_fabric;
 mod cmd_plot;
 mod cmd_slurm;
+mod cmd_tradeoff;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -158,6 +159,28 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
+    /// The speed/accuracy study: per case (load path, μ, kn·r) and variant (numerical
+    /// settings, sample size), mean ± sd over samples of φ_max, the steady-state values and
+    /// the late-window (εt 20–30%) values, the paired difference from the case's reference
+    /// variant, and the cost (campaigns/tradeoff.toml, scripts/tradeoff.sh).
+    Tradeoff {
+        #[arg(long)]
+        db: PathBuf,
+        /// Only this campaign's jobs.
+        #[arg(long)]
+        campaign: Option<String>,
+        #[arg(long, value_enum, default_value = "table")]
+        format: cmd_tradeoff::Format,
+        /// Quantities of the Markdown table and the plot, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "phi_max,phi_inf,gamma_inf,e_inf,phi_late,e_late")]
+        quantities: Vec<String>,
+        /// Also draw cost against the difference from the reference (SVG).
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// The case to plot (default: the one with the most variants).
+        #[arg(long)]
+        case: Option<String>,
+    },
     /// Export every table of a database as CSV files into a directory.
     Export {
         #[arg(long)]
@@ -188,6 +211,11 @@ enum QueryWhat {
         job: String,
         #[arg(long, value_enum, default_value = "table")]
         format: cmd_campaign::Format,
+        /// Flag extracts outside a regime in an `outside_regime` column: bounds such as
+        /// `inertial_number<=1e-3,damping_stress_ratio<=0.05` on any extract column, or
+        /// `quasi-static` (exactly those two).
+        #[arg(long)]
+        regime: Option<String>,
     },
     /// One stored configuration of a job (default its last): its discs (disc, x, y, r,
     /// boundary) or, with --contacts, its touching pairs (i, j, f_n, f_t).
@@ -354,7 +382,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Cancel { db, job } => cmd_campaign::cancel(&db, &job),
         Cmd::Query { db, what } => match what {
             QueryWhat::FrictionAngles { format } => cmd_campaign::query_friction_angles(&db, format),
-            QueryWhat::Extracts { job, format } => cmd_campaign::query_extracts(&db, &job, format),
+            QueryWhat::Extracts { job, format, regime } => cmd_campaign::query_extracts(&db, &job, format, regime.as_deref()),
             QueryWhat::Snapshots { job, format } => cmd_campaign::query_snapshots(&db, &job, format),
             QueryWhat::Snapshot { job, at, contacts, format } => {
                 cmd_campaign::query_snapshot(&db, &job, at, contacts, format)
@@ -377,5 +405,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         },
         Cmd::Report { db, campaign, output } => cmd_plot::report(&db, campaign.as_deref(), output.as_deref()),
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
+        Cmd::Tradeoff { db, campaign, format, quantities, plot, case } => {
+            cmd_tradeoff::run(&db, campaign.as_deref(), format, &quantities, plot.as_deref(), case.as_deref())
+        }
     }
 }

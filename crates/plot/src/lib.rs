@@ -5,7 +5,8 @@
 //! Layers, top to bottom: [`report`] (one HTML page per campaign) and the figures — [`friction`]
 //! (φ against φμ), [`history`] (one job's extract columns and the thesis's history figures),
 //! [`overlay`] (several jobs on one set of axes), [`rose`] (polar histograms with their Fourier
-//! fits), [`forces`] (force chains from a snapshot) — over [`canvas`] (one drawing, either
+//! fits), [`forces`] (force chains from a snapshot), [`tradeoff`] (the convergence study's cost
+//! against error) — over [`canvas`] (one drawing, either
 //! backend) and [`style`] (palette, ticks, legend placement); [`data`] reads what they need from
 //! the database.
 //!
@@ -22,6 +23,7 @@ pub mod overlay;
 
 pub mod rose;
 pub mod style;
+pub mod tradeoff;
 
 pub use canvas::{Format, Rendered};
 

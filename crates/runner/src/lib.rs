@@ -15,7 +15,7 @@
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
 //!   each); [`query`]: status/results/export;
 //! - [`snapshot`]: configuration snapshots (discs and contact forces) at chosen extracts;
-//! - [`table`]: json/csv/aligned output;
+//! - [`table`]: json/csv/aligned output; [`tradeoff`]: the speed/accuracy study's analysis;
 //! - cluster runs (issue 11): [`rundir`] (the shared run directory), [`segment`] (result
 //!   files a worker writes instead of the database), [`worker`] (`disco worker`), [`ingest`]
 //!   (segments → database, exactly once), [`slurm`] (sbatch scripts, Slurm's CLI, submit and
@@ -42,6 +42,7 @@ pub mod spec;
 pub mod store;
 pub mod summary;
 pub mod table;
+pub mod tradeoff;
 pub mod worker;
 
 pub use campaign::{Campaign, CampaignError};

@@ -401,3 +401,93 @@ pub async fn job_summary(pool: &SqlitePool, job: &str) -> R<Table> {
     let rows = sqlx::query("SELECT * FROM job_summaries WHERE job = ?").bind(job).fetch_all(pool).await?;
     Ok(rows_table(&rows))
 }
+
+/// A regime an extract should be in, as bounds on extract columns: `column<=value` or
+/// `column>=value`, comma-separated (`quasi-static` is [`Regime::QUASI_STATIC`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Regime {
+    /// (column, upper bound?, value).
+    pub bounds: Vec<(String, bool, f64)>,
+}
+
+impl Regime {
+    /// Quasi-static shear: inertial number I ≤ 1e-3 (dense granular flow is rate-independent
+    /// below it: GDR MiDi 2004, da Cruz et al. 2005) and no more than 5% of |σn| carried by the
+    /// global damping's body force.
+    pub const QUASI_STATIC: &'static str = "inertial_number<=1e-3,damping_stress_ratio<=0.05";
+
+    pub fn parse(spec: &str) -> Result<Regime, String> {
+        let spec = if spec == "quasi-static" { Regime::QUASI_STATIC } else { spec };
+        let mut bounds = Vec::new();
+        for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (col, upper, val) = if let Some((c, v)) = part.split_once("<=") {
+                (c, true, v)
+            } else if let Some((c, v)) = part.split_once(">=") {
+                (c, false, v)
+            } else {
+                return Err(format!("regime bound `{part}`: write COLUMN<=VALUE or COLUMN>=VALUE"));
+            };
+            let col = col.trim();
+            if !EXTRACT_REAL_COLUMNS.contains(&col) {
+                return Err(format!("regime bound `{part}`: no extract column `{col}` (columns: {})", EXTRACT_REAL_COLUMNS.join(", ")));
+            }
+            let v: f64 = val.trim().parse().map_err(|_| format!("regime bound `{part}`: `{}` is not a number", val.trim()))?;
+            bounds.push((col.to_string(), upper, v));
+        }
+        if bounds.is_empty() {
+            return Err("an empty regime: give bounds such as inertial_number<=1e-3, or `quasi-static`".into());
+        }
+        Ok(Regime { bounds })
+    }
+
+    /// Append `outside_regime` to an extracts table: null inside, else the bounds broken
+    /// (`inertial_number=2.1e-3>1e-3; …`); a missing value breaks nothing.
+    pub fn flag(&self, t: &mut Table) {
+        let idx: Vec<Option<usize>> = self.bounds.iter().map(|(c, _, _)| t.columns.iter().position(|x| x == c)).collect();
+        for row in &mut t.rows {
+            let broken: Vec<String> = self
+                .bounds
+                .iter()
+                .zip(&idx)
+                .filter_map(|((c, upper, v), i)| {
+                    let x = row.get((*i)?)?.as_f64()?;
+                    let out = if *upper { x > *v } else { x < *v };
+                    out.then(|| format!("{c}={x:.3e}{}{v:e}", if *upper { ">" } else { "<" }))
+                })
+                .collect();
+            row.push(if broken.is_empty() { Value::Null } else { Value::String(broken.join("; ")) });
+        }
+        t.columns.push("outside_regime".into());
+    }
+}
+
+#[cfg(test)]
+mod regime_tests {
+    use super::*;
+
+    #[test]
+    fn regime_bounds_flag_the_extracts_outside_and_bad_specs_are_refused() {
+        let r = Regime::parse("quasi-static").unwrap();
+        assert_eq!(r.bounds.len(), 2);
+        let mut t = Table {
+            columns: vec!["cycle".into(), "inertial_number".into(), "damping_stress_ratio".into()],
+            rows: vec![
+                vec![1.into(), num(Some(5e-4)), num(Some(0.01))],
+                vec![2.into(), num(Some(2e-3)), num(Some(0.3))],
+                vec![3.into(), Value::Null, num(Some(0.01))],
+            ],
+        };
+        r.flag(&mut t);
+        assert_eq!(t.columns.last().unwrap(), "outside_regime");
+        assert_eq!(t.rows[0][3], Value::Null);
+        let s = t.rows[1][3].as_str().unwrap();
+        assert!(s.contains("inertial_number=2.000e-3>1e-3") && s.contains("damping_stress_ratio"), "{s}");
+        assert_eq!(t.rows[2][3], Value::Null);
+        let low = Regime::parse("gamma>=3.5").unwrap();
+        assert_eq!(low.bounds, vec![("gamma".to_string(), false, 3.5)]);
+        assert!(Regime::parse("speed<=1").unwrap_err().contains("no extract column `speed`"));
+        assert!(Regime::parse("gamma=3").unwrap_err().contains("COLUMN<=VALUE"));
+        assert!(Regime::parse("gamma<=x").unwrap_err().contains("not a number"));
+        assert!(Regime::parse("").is_err());
+    }
+}
