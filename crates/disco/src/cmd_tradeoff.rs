@@ -26,7 +26,13 @@ pub fn run(
     quantities: &[String],
     plot_to: Option<&Path>,
     plot_case: Option<&str>,
+    late: &[f64],
 ) -> anyhow::Result<()> {
+    let window = match late {
+        [] => tradeoff::LATE,
+        [a, b] if a < b => (*a, *b),
+        _ => anyhow::bail!("--late takes two strains FROM,TO with FROM < TO, e.g. 0.2,0.3"),
+    };
     for q in quantities {
         if !tradeoff::QUANTITIES.contains(&q.as_str()) {
             anyhow::bail!("unknown quantity `{q}` (expected one of {})", tradeoff::QUANTITIES.join(", "));
@@ -35,7 +41,7 @@ pub fn run(
     let logs = store::data_dir(db).join("logs");
     let runs = runtime()?.block_on(async {
         let pool = store::open_read_pool(db).await?;
-        let r = tradeoff::runs(&pool, campaign, &logs).await;
+        let r = tradeoff::runs(&pool, campaign, &logs, window).await;
         pool.close().await;
         r
     })?;

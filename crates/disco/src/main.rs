@@ -159,8 +159,8 @@ enum Cmd {
         #[arg(short, long)]
         output: Option<PathBuf>,
     },
-    /// The speed/accuracy study: per case (load path, μ, kn·r) and variant (numerical
-    /// settings, sample size), mean ± sd over samples of φ_max, the steady-state values and
+    /// The speed/accuracy study: per case (load path, μ, kn·r, N) and variant (numerical
+    /// settings), mean ± sd over samples of φ_max, the steady-state values and
     /// the late-window (εt 20–30%) values, the paired difference from the case's reference
     /// variant, and the cost (campaigns/tradeoff.toml, scripts/tradeoff.sh).
     Tradeoff {
@@ -180,6 +180,9 @@ enum Cmd {
         /// The case to plot (default: the one with the most variants).
         #[arg(long)]
         case: Option<String>,
+        /// The late window of εt the `*_late` values average over (default 0.2,0.3).
+        #[arg(long, value_delimiter = ',')]
+        late: Vec<f64>,
     },
     /// Export every table of a database as CSV files into a directory.
     Export {
@@ -405,8 +408,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         },
         Cmd::Report { db, campaign, output } => cmd_plot::report(&db, campaign.as_deref(), output.as_deref()),
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
-        Cmd::Tradeoff { db, campaign, format, quantities, plot, case } => {
-            cmd_tradeoff::run(&db, campaign.as_deref(), format, &quantities, plot.as_deref(), case.as_deref())
+        Cmd::Tradeoff { db, campaign, format, quantities, plot, case, late } => {
+            cmd_tradeoff::run(&db, campaign.as_deref(), format, &quantities, plot.as_deref(), case.as_deref(), &late)
         }
     }
 }

@@ -1,15 +1,16 @@
 //! The speed/accuracy study's analysis (`disco tradeoff`): the finished jobs of a database
-//! grouped into *cases* (load path, μ, kn·r) and, within a case, *variants* (numerical
-//! settings, sample size, contact damping, relaxation); per variant the mean and the standard
+//! grouped into *cases* (load path, μ, kn·r, sample size) and, within a case, *variants*
+//! (numerical settings, contact damping, relaxation); per variant the mean and the standard
 //! deviation over samples (seeds) of every result, its cost, and its difference from the
 //! case's reference variant, paired by sample.
 //!
-//! The reference of a case is the variant whose settings are the `reference` preset at the
-//! campaign's sample size ([`Numerics::preset`]). A variant is named by the preset it equals,
+//! The reference of a case is the variant whose settings are the `reference` preset
+//! ([`Numerics::preset`]) without contact damping or relaxation; the size effect is read off
+//! the references of cases that differ only in N. A variant is named by the preset it equals,
 //! else by the knobs in which it differs from `standard` (e.g. `alpha=0.03`), so the names
 //! follow the presets when they are re-chosen. Results compared: φ_max and the steady-state
 //! values of [`crate::summary`] (null for a job whose rule found no steady window), and the
-//! same quantities averaged over the fixed late window εt ∈ [`LATE`] of the last stage, which
+//! same quantities averaged over a fixed late window of εt ([`LATE`] unless given) of the last stage, which
 //! every job sheared that far has (`*_late`). Cost: disc-cycles of the loading (deterministic)
 //! and its wall time from the job log (`loading finished … wall_s`), machine-dependent.
 
@@ -25,7 +26,8 @@ use crate::store::StoreError;
 use crate::summary::phi_deg;
 use crate::table::{Table, num};
 
-/// The late window of deviatoric strain the `*_late` values average over.
+/// The default late window of deviatoric strain the `*_late` values average over: the last
+/// third of the study's 30%.
 pub const LATE: (f64, f64) = (0.2, 0.3);
 
 /// The results compared, in column order.
@@ -49,18 +51,15 @@ pub struct Run {
     pub wall_s: Option<f64>,
 }
 
-/// Case label of a job: load path, μ and stiffness.
+/// Case label of a job: load path, μ, stiffness and sample size.
 fn case_of(s: &JobSpec) -> String {
-    format!("{} mu={} kn_r={:e}", s.load_path, s.material.mu, s.material.kn_r)
+    format!("{} mu={} kn_r={:e} N={}", s.load_path, s.material.mu, s.material.kn_r, discs_of(s))
 }
 
 /// Variant label and whether it is its case's reference.
 pub fn variant_of(s: &JobSpec) -> (String, bool) {
     let n = s.numerics;
     let mut extra = Vec::new();
-    if let Some(d) = s.sample.discs {
-        extra.push(format!("N={d}"));
-    }
     if let Some(b) = s.material.beta.filter(|b| *b != 0.0) {
         extra.push(format!("beta={b:e}"));
     }
@@ -108,19 +107,20 @@ fn wall_from_log(log: &Path, loading_cycles: f64) -> Option<f64> {
     (c > 0.0).then(|| w * loading_cycles / c)
 }
 
-/// Mean of the values of `f` over the last stage's extracts with εt in [`LATE`].
-fn late(rows: &[(u32, Vec<Option<f64>>)], f: impl Fn(&[Option<f64>]) -> Option<f64>) -> Option<f64> {
+/// Mean of the values of `f` over the last stage's extracts with εt in `window`.
+fn late(rows: &[(u32, Vec<Option<f64>>)], window: (f64, f64), f: impl Fn(&[Option<f64>]) -> Option<f64>) -> Option<f64> {
     let last = rows.iter().map(|r| r.0).max()?;
     let v: Vec<f64> = rows
         .iter()
-        .filter(|r| r.0 == last && r.1[0].is_some_and(|e| (LATE.0..=LATE.1).contains(&e)))
+        .filter(|r| r.0 == last && r.1[0].is_some_and(|e| (window.0..=window.1).contains(&e)))
         .filter_map(|r| f(&r.1))
         .collect();
     (v.len() >= 2).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
-/// The finished jobs of `campaign` (all when None), with their results and costs.
-pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path) -> Result<Vec<Run>, StoreError> {
+/// The finished jobs of `campaign` (all when None), with their results and costs; the late
+/// values over εt ∈ `window` (default [`LATE`]).
+pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path, window: (f64, f64)) -> Result<Vec<Run>, StoreError> {
     let scope = if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" };
     let sql = format!(
         "SELECT j.id, j.spec, j.cycle, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf, s.e_inf, s.a_inf, s.a_n_inf,
@@ -163,12 +163,12 @@ pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path) -> Res
             get("a_inf"),
             get("a_n_inf"),
             get("a_t_inf"),
-            late(&rows, phi),
-            late(&rows, |v| v[3]),
-            late(&rows, |v| v[4]),
-            late(&rows, |v| v[5]),
-            late(&rows, |v| v[6]),
-            late(&rows, |v| v[7]),
+            late(&rows, window, phi),
+            late(&rows, window, |v| v[3]),
+            late(&rows, window, |v| v[4]),
+            late(&rows, window, |v| v[5]),
+            late(&rows, window, |v| v[6]),
+            late(&rows, window, |v| v[7]),
         ];
         let cycle = r.try_get::<i64, _>("cycle")? as f64;
         let start = r.try_get::<Option<i64>, _>("start")?.unwrap_or(0) as f64;
