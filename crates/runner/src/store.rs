@@ -299,14 +299,41 @@ fn base_options(path: &Path) -> SqliteConnectOptions {
         .foreign_keys(true)
 }
 
-/// Open a read-only pool on an existing database (what `status`/`query` use).
+/// The schema this build writes (`migrations/`).
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../../migrations");
+
+/// Open a read-only pool on an existing database (what `status`/`query` use). A database
+/// written by an older build, which lacks some of this build's migrations, is refused with the
+/// way to upgrade it rather than read with a missing column: a reader does not migrate, since
+/// the older build may still be writing it (and would then refuse to open it).
 pub async fn open_read_pool(path: &Path) -> Result<SqlitePool> {
     if !path.is_file() {
         return Err(StoreError::Missing(path.to_path_buf()));
     }
     crate::fsguard::check_local(path).map_err(StoreError::NetworkFs)?;
     let opts = base_options(path).read_only(true);
-    Ok(SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?)
+    let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+    // No migrations table: not a disco database, or an empty file; the query says so.
+    if let Ok(applied) = sqlx::query_scalar::<_, i64>("SELECT version FROM _sqlx_migrations WHERE success = 1").fetch_all(&pool).await {
+        let missing: Vec<String> = MIGRATOR
+            .iter()
+            .filter(|m| !applied.contains(&m.version))
+            .map(|m| format!("{:04}_{}", m.version, m.description.replace(' ', "_")))
+            .collect();
+        if !missing.is_empty() {
+            pool.close().await;
+            return Err(StoreError::Open(
+                path.to_path_buf(),
+                format!(
+                    "written by an older disco: this build's migrations {} are not applied yet; any command \
+                     that writes (`disco submit`/`run`/`daemon` on it) applies them, once no older disco is \
+                     running on it (or query a copy: `sqlite3 DB \".backup COPY\"`)",
+                    missing.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(pool)
 }
 
 impl Store {
@@ -336,7 +363,7 @@ impl Store {
         .map_err(|e| StoreError::Other(e.to_string()))?
         .map_err(|e| StoreError::Open(path.to_path_buf(), format!("locking {}: {e}", ddir.display())))?;
         let mut conn = SqliteConnection::connect_with(&opts).await?;
-        sqlx::migrate!("../../migrations").run(&mut conn).await?;
+        MIGRATOR.run(&mut conn).await?;
         drop(lock);
         let read = SqlitePoolOptions::new()
             .max_connections(4)

@@ -337,3 +337,44 @@ async fn daemon_stops_on_signal_flag_and_next_daemon_finishes() {
     assert_eq!(count(&s, "SELECT COUNT(*) FROM extracts").await, 40);
     s.close().await.unwrap();
 }
+
+/// A database of the build before issue 9 (every migration but 0004, which main had gained
+/// 0005 and 0007 without): a reader refuses it with the way to upgrade it, the next writer
+/// applies 0004 after the later ones, and old rows keep their meaning (γ over every interior
+/// disc moves to `gamma_all`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_older_database_is_refused_by_readers_and_upgraded_by_the_next_writer() {
+    use sqlx::Connection;
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("migrations");
+    std::fs::create_dir(&old).unwrap();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    for e in std::fs::read_dir(&repo).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if !name.starts_with("0004_") {
+            std::fs::copy(e.path(), old.join(&name)).unwrap();
+        }
+    }
+    let db = dir.path().join("old.sqlite");
+    std::fs::File::create(&db).unwrap();
+    let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    sqlx::migrate::Migrator::new(old.as_path()).await.unwrap().run(&mut conn).await.unwrap();
+    sqlx::query("INSERT INTO jobs (id, seq, load_path, mu, kn_r, spec, status, created_at, updated_at) VALUES ('j', 1, 'p', 0.5, 1.0, '{}', 'done', 0, 0)")
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    sqlx::query("INSERT INTO extracts (job, cycle, stage, gamma) VALUES ('j', 10, 0, 3.39)").execute(&mut conn).await.unwrap();
+    conn.close().await.unwrap();
+
+    let e = store::open_read_pool(&db).await.unwrap_err().to_string();
+    assert!(e.contains("older disco") && e.contains("0004_") && e.contains("disco submit"), "{e}");
+    let s = Store::open(&db).await.unwrap();
+    let (g, all): (Option<f64>, Option<f64>) =
+        sqlx::query_as("SELECT gamma, gamma_all FROM extracts WHERE job = 'j'").fetch_one(&s.read).await.unwrap();
+    assert_eq!((g, all), (None, Some(3.39)));
+    s.close().await.unwrap();
+    let pool = store::open_read_pool(&db).await.unwrap();
+    let versions: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version").fetch_all(&pool).await.unwrap();
+    assert!(versions.contains(&4) && versions.contains(&5) && versions.contains(&7), "{versions:?}");
+}
