@@ -22,6 +22,7 @@ fn campaign(dir: &Path, name: &str, mus: &str, extra_path: &str, jobs_extra: &st
 [campaign]
 name = "{name}"
 seed = 11
+fidelity = "draft"
 [sample]
 distribution = "thesis-1000"
 discs = 200
@@ -250,11 +251,15 @@ fn a_killed_daemon_leaves_the_job_to_the_next_daemon_which_matches_an_uninterrup
 
 /// A sample pulled apart loses its contacts: it becomes dynamic. The first stage does not stop
 /// on it (`stop_if_dynamic = false`) but its extracts count, so the second stage stops at its
-/// first extract; the job is done, with its data, and the stage says why.
+/// first extract; the job is done, with its data, and the stage says why. (With the global
+/// damping of the settings before issue 9, α = 0.03: with today's 0.003 the discs fly apart with
+/// a smaller out-of-balance force and the count takes longer to reach.)
 #[test]
 fn a_job_whose_sample_becomes_dynamic_stops_with_its_data_and_the_reason() {
     let dir = tempfile::tempdir().unwrap();
-    let apart = r#"[load_paths.apart]
+    let apart = r#"[numerics]
+alpha = 0.03
+[load_paths.apart]
 stages = [
   { name = "pull apart", strain_rate = { e11 = 1.0e-4, e22 = 1.0e-4 }, end = { cycles = 500 }, extract_every = 100, stop_if_dynamic = false },
   { name = "and stop", strain_rate = { e11 = 1.0e-4, e22 = 1.0e-4 }, end = { cycles = 3000 }, extract_every = 100 },

@@ -31,6 +31,7 @@ fn database() -> &'static Path {
 [campaign]
 name = "figs"
 seed = 5
+fidelity = "draft"
 description = "two small shear tests for the figure tests"
 [sample]
 distribution = "thesis-1000"

@@ -61,6 +61,7 @@ fn database(dir: &Path) -> PathBuf {
 [campaign]
 name = "plots"
 seed = 1
+fidelity = "draft"
 [sample]
 distribution = "thesis-1000"
 [load_paths.path-a]

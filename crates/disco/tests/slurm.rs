@@ -54,6 +54,7 @@ fn campaign(dir: &Path, name: &str, mus: &[f64], cycles: u64, slurm: &str) -> Pa
 [campaign]
 name = "{name}"
 seed = 11
+fidelity = "draft"
 [sample]
 distribution = "thesis-1000"
 discs = 200

@@ -43,10 +43,16 @@ impl Numerics {
     pub fn preset(f: Fidelity) -> Numerics {
         let n = |damping, alpha, dt_fraction, rate_factor| Numerics { damping, alpha, dt_fraction, rate_factor, servo_gain: 1.0 };
         match f {
-            Fidelity::Draft => n(DampingForm::Absolute, 0.003, 0.25, 2.0),
-            Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
+            Fidelity::Draft => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
+            Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 0.25),
             Fidelity::Reference => n(DampingForm::Absolute, 0.0, 0.1, 0.25),
         }
+    }
+
+    /// The measured error band of `f`'s preset, for a job that ran at it exactly (`None` when
+    /// the job overrode a knob: the study did not measure that combination).
+    pub fn band(&self, f: Fidelity) -> Option<ErrorBand> {
+        (*self == Numerics::preset(f)).then(|| ErrorBand::of(f))
     }
 
     /// Check every knob against its stable range (see [`RANGES`]).
@@ -80,6 +86,35 @@ impl Numerics {
         (1.0 - f * f) * crit / (2.0 * f)
     }
 }
+
+/// How far a preset's φ and γ may lie from the converged values: |mean paired difference from
+/// the reference| + 2 standard errors (over samples), rounded up, on the study's main case
+/// (pure shear, μ = 0.5, 1000 soft discs, the mean over εt = 20–30%); for `reference`, the
+/// same against half its rate. `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorBand {
+    /// Half-width for a friction angle (degrees).
+    pub phi_deg: f64,
+    /// Half-width for the coordination number γ (DISC's count).
+    pub gamma: f64,
+}
+
+impl ErrorBand {
+    pub fn of(f: Fidelity) -> ErrorBand {
+        match f {
+            Fidelity::Draft => ErrorBand { phi_deg: DRAFT_BAND.0, gamma: DRAFT_BAND.1 },
+            Fidelity::Standard => ErrorBand { phi_deg: STANDARD_BAND.0, gamma: STANDARD_BAND.1 },
+            Fidelity::Reference => ErrorBand { phi_deg: REFERENCE_BAND.0, gamma: REFERENCE_BAND.1 },
+        }
+    }
+}
+
+/// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md): draft
+/// Δφ = +0.99 ± 0.32°, Δγ = −0.109 ± 0.002 (5 samples); standard Δφ = −0.17 ± 0.94°,
+/// Δγ = −0.010 ± 0.010 (3 samples).
+const DRAFT_BAND: (f64, f64) = (1.7, 0.12);
+const STANDARD_BAND: (f64, f64) = (2.1, 0.03);
+const REFERENCE_BAND: (f64, f64) = (f64::NAN, f64::NAN);
 
 /// The stable ranges of the knobs, with why (measured on 1000-disc pure-shear tests at μ = 0.5,
 /// `crates/dem/examples/knobs.rs`; `docs/numerics.md` has the runs).

@@ -106,12 +106,18 @@ async fn slurm_view(pool: &SqlitePool) -> R<Option<std::collections::HashMap<Str
     Ok(Some(m))
 }
 
-/// The fidelity preset a job ran at, from its stored spec.
-fn fidelity_of(r: &SqliteRow) -> Value {
+/// The fidelity preset a job ran at and its measured error band (φ, γ), from its stored spec;
+/// no band when the job overrode a knob of its preset.
+fn fidelity_of(r: &SqliteRow) -> (Value, Value, Value) {
     let spec: Option<String> = r.try_get("spec").ok().flatten();
-    spec.and_then(|s| serde_json::from_str::<Value>(&s).ok())
-        .and_then(|v| v.get("fidelity").cloned())
-        .unwrap_or(Value::Null)
+    let Some(v) = spec.and_then(|s| serde_json::from_str::<Value>(&s).ok()) else { return (Value::Null, Value::Null, Value::Null) };
+    let fidelity = v.get("fidelity").cloned().unwrap_or(Value::Null);
+    let band = (|| {
+        let f: crate::spec::Fidelity = serde_json::from_value(v.get("fidelity")?.clone()).ok()?;
+        let n: crate::numerics::Numerics = serde_json::from_value(v.get("numerics")?.clone()).ok()?;
+        n.band(f)
+    })();
+    (fidelity, num(band.map(|b| b.phi_deg)), num(band.map(|b| b.gamma)))
 }
 
 /// One row per job: friction angles and steady-state fabric from `job_summaries`.
@@ -131,7 +137,7 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
     let columns = [
         "job", "test", "load_path", "mu", "phi_mu_deg", "kn_r", "status", "phi_max_deg", "phi_inf_deg", "gamma_inf",
         "e_inf", "a_inf", "a_n_inf", "a_t_inf", "phi_inf_se_deg", "eps_t_from", "eps_t_to", "fidelity",
-        "gamma_inf_all", "eps_t_peak", "steady_note",
+        "gamma_inf_all", "eps_t_peak", "steady_note", "phi_band_deg", "gamma_band",
     ];
     Ok(Table {
         columns: columns.iter().map(|s| s.to_string()).collect(),
@@ -139,6 +145,7 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
             .iter()
             .map(|r| {
                 let mu = r.try_get::<Option<f64>, _>("mu").ok().flatten();
+                let (fidelity, phi_band, gamma_band) = fidelity_of(r);
                 vec![
                     opt_text(r, "id"),
                     opt_text(r, "test"),
@@ -157,10 +164,12 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
                     opt_real(r, "phi_inf_se_deg"),
                     opt_real(r, "eps_t_from"),
                     opt_real(r, "eps_t_to"),
-                    fidelity_of(r),
+                    fidelity,
                     opt_real(r, "gamma_inf_all"),
                     opt_real(r, "eps_t_peak"),
                     opt_text(r, "steady_note"),
+                    phi_band,
+                    gamma_band,
                 ]
             })
             .collect(),
