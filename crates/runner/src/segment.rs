@@ -39,7 +39,7 @@ pub enum StopReason {
 /// How an attempt ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum End {
-    Done { summary: JobSummary, cycle: u64 },
+    Done { summary: Box<JobSummary>, cycle: u64 },
     Interrupted { cycle: u64, reason: StopReason, requeued: bool },
     /// Final: the job is `failed` with this text.
     Failed { error: String },

@@ -219,7 +219,7 @@ async fn run_attempt(
     let cycle = live.cycle.load(Ordering::SeqCst);
     let progress = Record::Progress { cycle, cycles_total: live.total.load(Ordering::SeqCst).max(cycle) };
     let end = match res {
-        Ok(Ok(summary)) => End::Done { summary, cycle },
+        Ok(Ok(summary)) => End::Done { summary: Box::new(summary), cycle },
         Ok(Err(JobError::Interrupted)) => {
             let reason = flags.reason();
             // Progress: a checkpoint past the one this attempt started from.
