@@ -36,10 +36,12 @@ pub const FRAC_RATES: f64 = 0.2;
 
 impl Numerics {
     /// The settings of a preset. Chosen from the convergence study (`scripts/tradeoff.sh`,
-    /// `docs/numerics.md`): `reference` is the most careful setting that was run (slowest
-    /// loading, smallest step, no global damping); `standard` the cheapest setting whose φ_∞
-    /// and γ_∞ were within the seed scatter of `reference`; `draft` the cheapest within the
-    /// draft error budget stated there.
+    /// `docs/numerics.md`): `reference` is the most careful setting run on 5 samples (no global
+    /// damping, Δt = 0.1, a quarter of the campaign's rates); `standard` the cheapest setting
+    /// whose φ and γ were within the seed scatter of `reference` (the rate matters, Δt and
+    /// α ≤ 0.003 do not); `draft` the cheapest within the draft budget (|Δφ| ≤ 2°,
+    /// |Δγ| ≤ 0.15, |Δe| ≤ 0.015) that keeps Δt = 0.2 (at 0.3, 1.4× cheaper, the responsive
+    /// boundary's response grows by 1.5 and slow small samples leave its range).
     pub fn preset(f: Fidelity) -> Numerics {
         let n = |damping, alpha, dt_fraction, rate_factor| Numerics { damping, alpha, dt_fraction, rate_factor, servo_gain: 1.0 };
         match f {
@@ -87,10 +89,10 @@ impl Numerics {
     }
 }
 
-/// How far a preset's φ and γ may lie from the converged values: |mean paired difference from
-/// the reference| + 2 standard errors (over samples), rounded up, on the study's main case
-/// (pure shear, μ = 0.5, 1000 soft discs, the mean over εt = 20–30%); for `reference`, the
-/// same against half its rate. `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
+/// How far a preset's φ and γ lie from the reference's: |mean paired difference| + 2 standard
+/// errors (over samples), rounded up, on the study's main case (pure shear, μ = 0.5, 1000 soft
+/// discs, the mean over εt = 20–30%); for `reference`, the same against half its rate (the
+/// slowest run). `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorBand {
     /// Half-width for a friction angle (degrees).
@@ -109,12 +111,15 @@ impl ErrorBand {
     }
 }
 
-/// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md): draft
-/// Δφ = +0.99 ± 0.32°, Δγ = −0.109 ± 0.002 (5 samples); standard Δφ = −0.17 ± 0.94°,
-/// Δγ = −0.010 ± 0.010 (3 samples).
+/// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md), over
+/// εt = 20–30%: draft against reference Δφ = +0.99 ± 0.32°, Δγ = −0.109 ± 0.002 (5 samples);
+/// standard against reference Δφ = −0.17 ± 0.94°, Δγ = −0.010 ± 0.010 (3 samples); reference
+/// against half its rate Δφ = +1.42 ± 0.75°, Δγ = −0.025 ± 0.005 (2 samples: the reference is
+/// not converged in the rate, and its band adds to the others' for their distance from the
+/// slowest run).
 const DRAFT_BAND: (f64, f64) = (1.7, 0.12);
 const STANDARD_BAND: (f64, f64) = (2.1, 0.03);
-const REFERENCE_BAND: (f64, f64) = (f64::NAN, f64::NAN);
+const REFERENCE_BAND: (f64, f64) = (3.0, 0.04);
 
 /// The stable ranges of the knobs, with why (measured on 1000-disc pure-shear tests at μ = 0.5,
 /// `crates/dem/examples/knobs.rs`; `docs/numerics.md` has the runs).
@@ -170,6 +175,19 @@ mod tests {
         let cost = |n: Numerics| 1.0 / (n.dt_fraction * n.rate_factor);
         assert!(cost(d) < cost(s) && cost(s) < cost(r));
         assert!(cost(r) / cost(d) >= 5.0, "draft is at least 5× cheaper than reference");
+    }
+
+    #[test]
+    fn a_job_at_a_preset_has_its_band_and_an_overridden_one_none() {
+        for f in [Fidelity::Draft, Fidelity::Standard, Fidelity::Reference] {
+            let b = Numerics::preset(f).band(f).unwrap();
+            assert!(b.phi_deg > 0.0 && b.gamma > 0.0 && b.phi_deg.is_finite());
+            assert_eq!(Numerics { alpha: 0.01, ..Numerics::preset(f) }.band(f), None);
+        }
+        // Draft's knobs under another preset's name are not that preset.
+        assert_eq!(Numerics::preset(Fidelity::Draft).band(Fidelity::Standard), None);
+        // γ: standard is measured 4× tighter than draft (the rate sets γ).
+        assert!(ErrorBand::of(Fidelity::Standard).gamma * 4.0 <= ErrorBand::of(Fidelity::Draft).gamma);
     }
 
     #[test]
