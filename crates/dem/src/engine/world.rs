@@ -609,20 +609,24 @@ impl World {
     /// Elastic energy of the contact springs (per unit thickness): Σ ½ kn δ² + ½ Fs²/ks over
     /// the touching pairs, Fs the shear spring (4.4) (dashpots store nothing).
     pub fn elastic_energy(&self) -> f64 {
-        let kin = &self.discs.kin;
-        self.pairs
-            .consts
+        let (kin, pairs) = (&self.discs.kin, &self.pairs);
+        pairs
+            .keys
             .iter()
-            .zip(&self.pairs.fs)
-            .map(|(c, &fs)| {
-                let (a, b) = (&kin[c.i as usize], &kin[c.j as usize]);
-                let (dx, dy) = (b.x - a.x + c.sx, b.y - a.y + c.sy);
+            .zip(&pairs.slots)
+            .zip(&pairs.fs)
+            .enumerate()
+            .map(|(p, ((&(i, j), slot), &fs))| {
+                let (a, b) = (&kin[i as usize], &kin[j as usize]);
+                let s = pairs.shift(p);
+                let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
                 let delta = a.r + b.r - (dx * dx + dy * dy).sqrt();
                 if delta <= 0.0 {
                     return 0.0;
                 }
-                let shear = if c.ks > 0.0 { 0.5 * fs * fs / c.ks } else { 0.0 };
-                0.5 * c.kn * delta * delta + shear
+                let law = &pairs.laws[slot.law()];
+                let shear = if law.ks > 0.0 { 0.5 * fs * fs / law.ks } else { 0.0 };
+                0.5 * law.kn * delta * delta + shear
             })
             .sum()
     }
