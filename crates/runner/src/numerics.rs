@@ -90,9 +90,9 @@ impl Numerics {
 }
 
 /// How far a preset's φ and γ lie from the reference's: |mean paired difference| + 2 standard
-/// errors (over samples), rounded up, on the study's main case (pure shear, μ = 0.5, 1000 soft
-/// discs, the mean over εt = 20–30%); for `reference`, the same against half its rate (the
-/// slowest run). `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
+/// errors (over samples), rounded up, the larger of the study's two load paths at μ = 0.5
+/// (1000 soft discs, the mean over εt = 20–30%); for `reference`, the same against half its
+/// rate (the slowest run). `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorBand {
     /// Half-width for a friction angle (degrees).
@@ -112,13 +112,14 @@ impl ErrorBand {
 }
 
 /// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md), over
-/// εt = 20–30%: draft against reference Δφ = +0.99 ± 0.32°, Δγ = −0.109 ± 0.002 (5 samples);
-/// standard against reference Δφ = −0.17 ± 0.94°, Δγ = −0.010 ± 0.010 (3 samples); reference
-/// against half its rate Δφ = +1.42 ± 0.75°, Δγ = −0.025 ± 0.005 (2 samples: the reference is
-/// not converged in the rate, and its band adds to the others' for their distance from the
-/// slowest run).
-const DRAFT_BAND: (f64, f64) = (1.7, 0.12);
-const STANDARD_BAND: (f64, f64) = (2.1, 0.03);
+/// εt = 20–30%, the larger of pure shear and biaxial compression at μ = 0.5: draft against
+/// reference Δφ = +0.99 ± 0.32° (shear, 5 samples) and +1.59 ± 0.84° (compression, 2),
+/// Δγ = −0.109 ± 0.002 and −0.102 ± 0.003; standard Δφ = −0.17 ± 0.94° (3) and −2.11 ± 1.74°
+/// (2), Δγ = −0.010 ± 0.010 and +0.047 ± 0.001; reference against half its rate (shear only)
+/// Δφ = +1.42 ± 0.75°, Δγ = −0.025 ± 0.005 (2 samples: the reference is not converged in the
+/// rate, and its band adds to the others' for their distance from the slowest run).
+const DRAFT_BAND: (f64, f64) = (3.3, 0.12);
+const STANDARD_BAND: (f64, f64) = (5.6, 0.05);
 const REFERENCE_BAND: (f64, f64) = (3.0, 0.04);
 
 /// The stable ranges of the knobs, with why (measured on 1000-disc pure-shear tests at μ = 0.5,
@@ -186,8 +187,8 @@ mod tests {
         }
         // Draft's knobs under another preset's name are not that preset.
         assert_eq!(Numerics::preset(Fidelity::Draft).band(Fidelity::Standard), None);
-        // γ: standard is measured 4× tighter than draft (the rate sets γ).
-        assert!(ErrorBand::of(Fidelity::Standard).gamma * 4.0 <= ErrorBand::of(Fidelity::Draft).gamma);
+        // γ: standard is measured tighter than draft (the rate sets γ).
+        assert!(ErrorBand::of(Fidelity::Standard).gamma < ErrorBand::of(Fidelity::Draft).gamma);
     }
 
     #[test]
