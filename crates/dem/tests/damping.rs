@@ -131,7 +131,7 @@ fn mean_strain_damping_is_refused_in_a_periodic_scene() {
     let e = w.set_damping(Damping { form: DampingForm::MeanStrain, coefficient: 0.1 }).unwrap_err();
     assert!(e.to_string().contains("periodic"), "{e}");
     let e = w.set_damping(Damping { form: DampingForm::Local, coefficient: 1.2 }).unwrap_err();
-    assert!(e.to_string().contains("[0, 1)"), "{e}");
+    assert!(e.to_string().contains("below 1"), "{e}");
 }
 
 /// A 7×7 grid of unit discs 3 apart (no contacts), every one moving with v = L x.

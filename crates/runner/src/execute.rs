@@ -33,7 +33,7 @@ use disco_fabric::ContactVector;
 
 use crate::executor::{CheckError, Executor, JobError, JobSink};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
-use crate::numerics::{self, FRAC_RATES, RANGES};
+use crate::numerics::{self, FRAC_RATES};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{JobSpec, SAMPLE_FORMAT, StageSpec};
 use crate::summary::summarise;
@@ -237,33 +237,14 @@ fn estimate(st: &Stage, dt: f64) -> u64 {
 /// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
 /// dem stages of its load path, validated.
 fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
-    job.numerics.validate().map_err(fatal)?;
     world.set_time_step_fraction(job.numerics.dt_fraction).map_err(fatal)?;
     let (crit, _) = world.critical_time_step();
-    let beta = job.material.beta.unwrap_or(0.0);
-    if beta > job.numerics.beta_max(crit) {
-        return Err(fatal(format!(
-            "contact damping β = {beta:e} is above {:e}, where the explicit dashpot becomes unstable at \
-             dt_fraction {} (β ≤ (1 − f²) Δt_crit / (2f), Δt_crit = {crit:e})",
-            job.numerics.beta_max(crit),
-            job.numerics.dt_fraction
-        )));
-    }
     let dt_standard = FRAC_STANDARD * crit;
     let dt = world.params().dt;
     let stages: Vec<Stage> = job.stages.iter().map(|s| stage_of(job, s, dt_standard, dt)).collect();
-    let (rho, d_mean) = mean_density_and_diameter(world);
     for s in &stages {
         // dt-dependent quantities were computed with the world's Δt; per-time rates too.
         s.validate().map_err(fatal)?;
-        let i = numerics::inertial_number(strain_invariants(&s.control.rate).eps_t, d_mean, rho, job.sample.sigma_n);
-        if i > RANGES.inertial_max {
-            return Err(fatal(format!(
-                "stage '{}': the loading rate gives inertial number I = {i:.2e}, above {:.0e}: {} — lower the \
-                 strain rate or rate_factor",
-                s.name, RANGES.inertial_max, RANGES.inertial_why
-            )));
-        }
     }
     Ok(stages)
 }
@@ -441,6 +422,7 @@ impl Executor for PhysicsExecutor {
         let mut world = World::new(spec.types(m.mu), Domain::Open).map_err(|e| CheckError::job(e.to_string()))?;
         let (crit, _) = world.critical_time_step();
         let num = &job.numerics;
+        num.validate().map_err(|reason| CheckError { stage: None, setting: Some("numerics"), reason })?;
         stability::contact_damping(m.beta.unwrap_or(0.0), crit, num.dt_fraction).map_err(named)?;
         stability::time_step_fraction(num.dt_fraction).map_err(named)?;
         if num.damping != numerics::DampingForm::Local {
@@ -448,6 +430,7 @@ impl Executor for PhysicsExecutor {
         }
         let stages = stages_for(job, &mut world).map_err(|e| CheckError::job(e.to_string()))?;
         let dt = world.params().dt;
+        let (rho, d_mean) = mean_density_and_diameter(&world);
         let (mut extracts, bins) = (0u64, u64::from(job.extract.bins.max(1)));
         for (k, st) in stages.iter().enumerate() {
             let c = &st.control;
@@ -467,6 +450,8 @@ impl Executor for PhysicsExecutor {
             if !c.servos.is_empty() {
                 stability::boundary_response(job.sample.sigma_n, m.kn_r, num.dt_fraction, rate * dt, n).map_err(at(Some(k), key))?;
             }
+            let i = numerics::inertial_number(strain_invariants(&c.rate).eps_t, d_mean, rho, job.sample.sigma_n);
+            stability::inertial_number(i).map_err(at(Some(k), key))?;
             // Its cycle cap (or a cycle count that ends it) bounds what a stage can store,
             // whatever else ends it.
             let longest = st.until.iter().filter_map(|u| if let EndCondition::Cycles(n) = u { Some(*n) } else { None }).fold(st.max_cycles, u64::min);

@@ -1,8 +1,8 @@
 //! The numerical settings of a job — every knob that is a choice of the method rather than of
-//! the material — their presets (`fidelity = "draft" | "standard" | "reference"`), and the
-//! ranges in which each is stable. This is the one place those ranges live (the executor, the
-//! campaign checks and the extremes tests read them from here); `docs/numerics.md` gives the
-//! measurements behind every number.
+//! the material — their presets (`fidelity = "draft" | "standard" | "reference"`, chosen by the
+//! convergence study, `docs/numerics.md`) and the presets' measured error bands. The ranges in
+//! which each knob is stable are dem's (`disco_dem::engine::stability`, their one owner);
+//! [`Numerics::validate`] asks it.
 //!
 //! A job records the preset it started from and the resolved settings (both part of its id), so
 //! `disco query` can say how each row was computed, and a campaign may override any single knob
@@ -57,35 +57,24 @@ impl Numerics {
         (*self == Numerics::preset(f)).then(|| ErrorBand::of(f))
     }
 
-    /// Check every knob against its stable range (see [`RANGES`]).
+    /// Check every knob against its stable range: the ranges are dem's
+    /// (`disco_dem::engine::stability`, their one owner); the servo gain's range is checked on
+    /// the gain itself where the stage is built (`stability::servo_gain`), contact damping there
+    /// too (`stability::contact_damping`), since both depend on the sample.
     pub fn validate(&self) -> Result<(), String> {
-        let r = &RANGES;
-        // (0, hi], or [0, hi] with `zero`.
-        let inside = |name: &str, v: f64, zero: bool, hi: f64, why: &str| {
-            let lo_ok = if zero { v >= 0.0 } else { v > 0.0 };
-            if v.is_finite() && lo_ok && v <= hi {
-                return Ok(());
+        use disco_dem::engine::stability;
+        match self.damping {
+            DampingForm::Local => stability::local_damping(self.alpha),
+            _ => stability::loading_damping(self.alpha, self.dt_fraction),
+        }
+        .map_err(|r| format!("alpha = {}: {}", self.alpha, r.reason))?;
+        stability::time_step_fraction(self.dt_fraction).map_err(|r| format!("dt_fraction = {}: {}", self.dt_fraction, r.reason))?;
+        for (name, v) in [("rate_factor", self.rate_factor), ("servo_gain", self.servo_gain)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} = {v}: must be a finite number > 0"));
             }
-            Err(format!("{name} = {v} is outside {}0, {hi}]: {why}", if zero { "[" } else { "(" }))
-        };
-        let (hi, why) = match self.damping {
-            DampingForm::Local => (r.local_alpha_max, r.local_alpha_why),
-            _ => (r.viscous_alpha_max, r.viscous_alpha_why),
-        };
-        inside("alpha", self.alpha, true, hi, why)?;
-        inside("dt_fraction", self.dt_fraction, false, r.dt_fraction_max, r.dt_fraction_why)?;
-        inside("servo_gain", self.servo_gain, false, r.servo_gain_max, r.servo_gain_why)?;
-        inside("rate_factor", self.rate_factor, false, f64::MAX, "the loading rate factor must be > 0")?;
+        }
         Ok(())
-    }
-
-    /// The contact damping β (time) above which the explicit dashpot is unstable at this
-    /// step: β ≤ (1 − f²) Δt_crit / (2f) for time-step fraction f. (Central differences of a
-    /// damped oscillator are stable for ωΔt/2 ≤ √(1 + ζ²) − ζ, ζ = βω/2; the stiffest pair has
-    /// ω = 2/Δt_crit, so ωΔt/2 = f.)
-    pub fn beta_max(&self, crit: f64) -> f64 {
-        let f = self.dt_fraction;
-        (1.0 - f * f) * crit / (2.0 * f)
     }
 }
 
@@ -121,40 +110,6 @@ impl ErrorBand {
 const DRAFT_BAND: (f64, f64) = (3.3, 0.12);
 const STANDARD_BAND: (f64, f64) = (5.6, 0.05);
 const REFERENCE_BAND: (f64, f64) = (3.0, 0.04);
-
-/// The stable ranges of the knobs, with why (measured on 1000-disc pure-shear tests at μ = 0.5,
-/// `crates/dem/examples/knobs.rs`; `docs/numerics.md` has the runs).
-pub struct Ranges {
-    pub viscous_alpha_max: f64,
-    pub viscous_alpha_why: &'static str,
-    pub local_alpha_max: f64,
-    pub local_alpha_why: &'static str,
-    pub dt_fraction_max: f64,
-    pub dt_fraction_why: &'static str,
-    pub servo_gain_max: f64,
-    pub servo_gain_why: &'static str,
-    /// Largest inertial number I = ε̇t d̄ √(ρ/|σn|) of a stage's prescribed rate.
-    pub inertial_max: f64,
-    pub inertial_why: &'static str,
-}
-
-pub const RANGES: Ranges = Ranges {
-    viscous_alpha_max: 0.3,
-    viscous_alpha_why: "measured, α = 0.1 already puts 0.46 (absolute) or 0.42 (mean-strain) of |σn| into the damping \
-                        body force and mean-strain damping at 0.3 raises φ_max to 36° (19° undamped): above 0.3 the \
-                        test measures the damping, not the discs",
-    local_alpha_max: 0.9,
-    local_alpha_why: "measured, local damping at α_l = 0.9 carries 0.57 of |σn| as a body force; α_l ≥ 1 would reverse \
-                      the out-of-balance force",
-    dt_fraction_max: 0.5,
-    dt_fraction_why: "measured, the servo holds σn within 1.2% at 0.5 but strays 5% at 0.7 and 12% at 0.9 (a responsive \
-                      boundary disc's response to its own force, k Δt²/m = 4 frac², overshoots)",
-    servo_gain_max: 30.0,
-    servo_gain_why: "measured, 30× the suggested gain holds σn within 0.8%, 100× oscillates (σn off by 75%)",
-    inertial_max: 1.0e-2,
-    inertial_why: "measured, at I = 1.8e-2 the servo no longer holds σn (31% off), at 8.8e-3 within 4.4%; \
-                   quasi-static shear needs I ≲ 1e-3",
-};
 
 /// Inertial number of a deviatoric strain rate `eps_t_rate` (1/time) for discs of mean
 /// diameter `d_mean` and density `rho` at mean stress `sigma_n`: I = ε̇t d̄ √(ρ/|σn|).
@@ -192,25 +147,20 @@ mod tests {
     }
 
     #[test]
-    fn out_of_range_knobs_say_why() {
+    fn out_of_range_knobs_say_why_with_dem_s_ranges() {
         let s = Numerics::preset(Fidelity::Standard);
         let e = Numerics { dt_fraction: 0.7, ..s }.validate().unwrap_err();
-        assert!(e.contains("dt_fraction = 0.7") && e.contains("servo holds σn"), "{e}");
-        let e = Numerics { servo_gain: 100.0, ..s }.validate().unwrap_err();
-        assert!(e.contains("oscillates"), "{e}");
+        assert!(e.starts_with("dt_fraction = 0.7") && e.contains("servo"), "{e}");
         let e = Numerics { damping: DampingForm::Local, alpha: 1.0, ..s }.validate().unwrap_err();
-        assert!(e.contains("reverse"), "{e}");
+        assert!(e.starts_with("alpha = 1") && e.contains("reverse"), "{e}");
         let e = Numerics { alpha: 0.5, ..s }.validate().unwrap_err();
-        assert!(e.contains("measures the damping"), "{e}");
+        assert!(e.contains("body force"), "{e}");
+        // The update's own limit, αΔt/2 < 1, is dem's too.
+        let e = Numerics { alpha: 0.2, dt_fraction: 0.3, ..s }.validate();
+        assert!(e.is_ok(), "{e:?}");
         assert!(Numerics { alpha: 0.0, ..s }.validate().is_ok());
         assert!(Numerics { rate_factor: 0.0, ..s }.validate().is_err());
-    }
-
-    #[test]
-    fn beta_limit_is_the_damped_oscillator_s() {
-        // f = 0.2: (1 − 0.04)/(0.4) = 2.4 Δt_crit.
-        let s = Numerics::preset(Fidelity::Standard);
-        assert!((s.beta_max(1.0) - 2.4).abs() < 1e-12);
+        assert!(Numerics { servo_gain: -1.0, ..s }.validate().is_err());
     }
 
     #[test]

@@ -356,10 +356,11 @@ fn knobs_outside_their_stable_range_are_refused_where_they_are_written() {
     let (l, _, m) = err_at(&src);
     assert_eq!(l, line_of(&src, "dt_fraction = 0.7"), "{m}");
     assert!(m.contains("dt_fraction = 0.7") && m.contains("servo"), "{m}");
-    let src = format!("{BASE}\n[numerics]\nservo_gain = 100\n[[job]]\nload_path = \"pure-shear\"\n");
+    // The ranges are dem's (stability.rs): global damping that carries the stress itself.
+    let src = format!("{BASE}\n[numerics]\nalpha = 0.5\n[[job]]\nload_path = \"pure-shear\"\n");
     let (l, _, m) = err_at(&src);
-    assert_eq!(l, line_of(&src, "servo_gain = 100"), "{m}");
-    assert!(m.contains("oscillates"), "{m}");
+    assert_eq!(l, line_of(&src, "alpha = 0.5"), "{m}");
+    assert!(m.contains("body force"), "{m}");
     let src = format!("{BASE}\n[numerics]\ndamping = \"viscous\"\n");
     let (_, _, m) = err_at(&src);
     assert!(m.contains("\"absolute\", \"mean-strain\", \"local\""), "{m}");

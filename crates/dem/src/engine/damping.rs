@@ -84,35 +84,25 @@ impl Damping {
         Damping { form: DampingForm::Absolute, coefficient: fraction }
     }
 
-    /// Largest coefficient accepted: a viscous fraction of 1 makes αΔt/2 = frac (the
-    /// time-step fraction), so the velocity factor (1 − a)/(1 + a) stays positive for any
-    /// fraction ≤ 1 at frac < 1; a local α_l ≥ 1 would reverse the out-of-balance force.
+    /// A coefficient the update can apply at all: finite and ≥ 0, and for local damping
+    /// α_l < 1 (at 1 or more it would reverse the out-of-balance force). How large a viscous
+    /// coefficient may be depends on the time step, so that range is dem's stability rule
+    /// (`stability::global_damping`, checked where the step is known); the campaign's ranges
+    /// are `stability::loading_damping` and `stability::local_damping`.
     pub fn validate(&self) -> Result<(), String> {
         let c = self.coefficient;
-        let ok = c.is_finite()
-            && c >= 0.0
-            && match self.form {
-                DampingForm::Local => c < 1.0,
-                _ => c <= 1.0,
-            };
-        if ok {
-            return Ok(());
+        if !(c.is_finite() && c >= 0.0) {
+            return Err(format!("{} damping must be a finite number ≥ 0, got {c}", self.form.as_str()));
         }
-        Err(match self.form {
-            DampingForm::Local => format!(
-                "local damping α_l must be in [0, 1), got {c}: it removes the fraction α_l of the out-of-balance force's \
+        if self.form == DampingForm::Local && c >= 1.0 {
+            return Err(format!(
+                "local damping α_l must be below 1, got {c}: it removes the fraction α_l of the out-of-balance force's \
                  work, and α_l ≥ 1 would reverse that force"
-            ),
-            f => format!(
-                "{} damping must be a fraction of 2/Δt_crit in [0, 1], got {c}: above 1 a disc's velocity changes sign \
-                 every step (overdamped beyond the integrator's range)",
-                f.as_str()
-            ),
-        })
+            ));
+        }
+        Ok(())
     }
 
-    /// The engine settings (viscous α in 1/time, its frame, local α_l) for a scene whose
-    /// critical step is `crit`.
     pub fn engine(&self, crit: f64) -> (f64, DampingForm, f64) {
         match self.form {
             DampingForm::Local => (0.0, DampingForm::Absolute, self.coefficient),
@@ -161,9 +151,10 @@ mod tests {
         assert!(Damping::absolute(0.03).validate().is_ok());
         assert!(Damping { form: DampingForm::Local, coefficient: 0.7 }.validate().is_ok());
         let e = Damping { form: DampingForm::Local, coefficient: 1.0 }.validate().unwrap_err();
-        assert!(e.contains("[0, 1)") && e.contains("reverse"), "{e}");
-        let e = Damping { form: DampingForm::MeanStrain, coefficient: 1.5 }.validate().unwrap_err();
-        assert!(e.contains("mean-strain") && e.contains("sign"), "{e}");
+        assert!(e.contains("below 1") && e.contains("reverse"), "{e}");
+        assert!(Damping { form: DampingForm::MeanStrain, coefficient: 1.5 }.validate().is_ok(), "the step decides");
+        let e = Damping { form: DampingForm::MeanStrain, coefficient: -1.5 }.validate().unwrap_err();
+        assert!(e.contains("mean-strain") && e.contains("≥ 0"), "{e}");
         assert!(Damping::absolute(-0.1).validate().is_err());
         assert!(Damping::absolute(f64::NAN).validate().is_err());
     }

@@ -103,6 +103,72 @@ pub fn global_damping(d: f64, f: f64, boost: f64) -> Checked {
     Ok(())
 }
 
+/// Largest viscous global damping (as a fraction of 2/Δt_crit) at which a test still measures
+/// the discs rather than the damping. Measured (issue 9, 1000 discs, pure shear at μ = 0.5,
+/// `crates/dem/examples/knobs.rs`, docs/numerics.md): α = 0.1 already puts 0.46 (absolute) or
+/// 0.42 (relative to the mean strain field) of |σn| into the damping body force, and
+/// relative damping at 0.3 raises φ_max to 36° (19° undamped); the study's α = 0.03 raised φ
+/// over εt = 20–30% by 3.9 ± 0.6° against no damping.
+pub const MAX_VISCOUS_DAMPING: f64 = 0.3;
+
+/// Viscous global damping `d` (fraction of 2/Δt_crit, either viscous form) as a loading
+/// setting: [`global_damping`] (the update's stability) and at most [`MAX_VISCOUS_DAMPING`].
+pub fn loading_damping(d: f64, f: f64) -> Checked {
+    global_damping(d, f, 1.0)?;
+    if d > MAX_VISCOUS_DAMPING {
+        return refuse(
+            "alpha",
+            format!(
+                "{d} is above {MAX_VISCOUS_DAMPING}: the damping body force, not the contacts, then carries the stress \
+                 (measured: α = 0.1 carries 0.46 of |σn|, 0.3 raises φ_max from 19° to 36°); use ≤ 0.003 to measure the \
+                 discs (docs/numerics.md)"
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest local (PFC) damping coefficient α_l. Measured (issue 9, 1000 discs): α_l = 0.9
+/// carries 0.57 of |σn| as a body force; at 1 or more the damping force would reverse the
+/// out-of-balance force instead of reducing it.
+pub const MAX_LOCAL_DAMPING: f64 = 0.9;
+
+/// Local damping α_l (dimensionless, PFC's).
+pub fn local_damping(a: f64) -> Checked {
+    finite("alpha", a)?;
+    if !(0.0..=MAX_LOCAL_DAMPING).contains(&a) {
+        return refuse(
+            "alpha",
+            format!(
+                "local damping {a} is outside [0, {MAX_LOCAL_DAMPING}]: at 0.9 it carries 0.57 of |σn| as a body force \
+                 (measured), and at 1 or more it would reverse the out-of-balance force"
+            ),
+        );
+    }
+    Ok(())
+}
+
+/// Largest inertial number I = ε̇t d̄ √(ρ/|σn|) of a stage's prescribed rate. Measured
+/// (issue 9, 1000 discs, pure shear): at I = 1.8e-2 the servo no longer holds σn (31% off), at
+/// 8.8e-3 within 4.4%. Quasi-static shear needs I ≲ 1e-3 (GDR MiDi 2004); the thesis's rate
+/// gives 1.1e-3, and φ and γ still change with the rate below it (docs/numerics.md).
+pub const MAX_INERTIAL_NUMBER: f64 = 1.0e-2;
+
+/// The inertial number `i` of a stage's loading rate.
+pub fn inertial_number(i: f64) -> Checked {
+    if i > MAX_INERTIAL_NUMBER {
+        return refuse(
+            "strain_rate",
+            format!(
+                "the loading rate gives inertial number I = {i:.2e}, above {MAX_INERTIAL_NUMBER:.0e}: the servo no longer \
+                 holds σn (measured 31% off at I = 1.8e-2, within 4.4% at 8.8e-3); quasi-static shear needs I ≲ 1e-3 — \
+                 lower the strain rate or rate_factor"
+            ),
+        );
+    }
+    Ok(())
+}
+
 /// The largest contact damping ratio ζ = β/Δt_crit at time-step fraction `f`: half the
 /// stability limit of one sticking contact. ζ is the dashpot cn = β kn (4.7) of a contact of
 /// two critical discs over its critical damping (ω = 2/Δt_crit). The dashpot is explicit (it

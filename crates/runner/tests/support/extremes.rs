@@ -215,6 +215,10 @@ pub fn campaign(sample: &str, material: &str, stage: &str) -> String {
         r#"[campaign]
 name = "extremes"
 seed = {seed}
+# The settings the extremes matrix was measured with (the standard preset before issue 9).
+fidelity = "draft"
+[numerics]
+alpha = 0.03
 [sample]
 {sample}
 [material]
@@ -447,7 +451,7 @@ fn shear_scene(ctx: &Ctx, n: usize, to: f64, damping: f64, setup: impl Fn(&mut W
         extract_every: (2000.0 * dt_standard / dt).round() as u64,
         relax: None,
         mu: None,
-        damping: Some(damping),
+        damping: Some(disco_dem::engine::damping::Damping::absolute(damping)),
         dynamic: None,
     };
     let stages = vec![stage];
