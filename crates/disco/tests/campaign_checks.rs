@@ -26,6 +26,7 @@ fn campaign(sample: &str, material: &str, stage: &str, extra: &str) -> String {
     format!(
         r#"[campaign]
 name = "checks"
+fidelity = "draft"
 [sample]
 {sample}
 [material]
