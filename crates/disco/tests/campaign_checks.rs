@@ -26,7 +26,6 @@ fn campaign(sample: &str, material: &str, stage: &str, extra: &str) -> String {
     format!(
         r#"[campaign]
 name = "checks"
-fidelity = "draft"
 [sample]
 {sample}
 [material]
@@ -36,6 +35,7 @@ stages = [{{ {stage} }}]
 {extra}
 [[matrix]]
 load_path = "p"
+fidelity = "draft"
 "#
     )
 }

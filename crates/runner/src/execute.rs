@@ -160,8 +160,9 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
             }
         }
         if let Some(g) = s.gain {
-            // Campaign gains are per cycle at the standard step, like the rates.
-            gain = g * per_time * num.servo_gain;
+            // A campaign's gain is per cycle at the standard step, like its rates, but it is not a
+            // loading rate: `rate_factor` does not weaken the servo.
+            gain = g / (dt_standard * scale) * num.servo_gain;
         }
     }
     let mut until = Vec::new();
