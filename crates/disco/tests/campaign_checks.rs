@@ -35,6 +35,7 @@ stages = [{{ {stage} }}]
 {extra}
 [[matrix]]
 load_path = "p"
+fidelity = "draft"
 "#
     )
 }

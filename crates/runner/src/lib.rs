@@ -3,7 +3,9 @@
 //!
 //! Layout, one idea per module:
 //! - [`campaign`]: TOML campaign files, validation with `file:line:col`, expansion into jobs;
-//! - [`spec`]: the fully resolved [`spec::JobSpec`] stored with each job;
+//! - [`spec`]: the fully resolved [`spec::JobSpec`] stored with each job; [`numerics`]: its
+//!   numerical knobs, their presets (the fidelities) and stable ranges;
+//! - [`summary`]: φ_max and the steady-state rule (its only owner);
 //! - [`identity`]: stable job ids (canonical JSON + FNV-1a);
 //! - [`results`]: rows the executor produces ([`results::Extract`], histograms, summary);
 //! - [`executor`]: the [`executor::Executor`] / [`executor::JobSink`] contract;
@@ -13,7 +15,7 @@
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
 //!   each); [`query`]: status/results/export;
 //! - [`snapshot`]: configuration snapshots (discs and contact forces) at chosen extracts;
-//! - [`table`]: json/csv/aligned output;
+//! - [`table`]: json/csv/aligned output; [`tradeoff`]: the speed/accuracy study's analysis;
 //! - cluster runs (issue 11): [`rundir`] (the shared run directory), [`segment`] (result
 //!   files a worker writes instead of the database), [`worker`] (`disco worker`), [`ingest`]
 //!   (segments → database, exactly once), [`slurm`] (sbatch scripts, Slurm's CLI, submit and
@@ -27,6 +29,7 @@ pub mod executor;
 pub mod fsguard;
 pub mod identity;
 pub mod ingest;
+pub mod numerics;
 pub mod query;
 pub mod queue;
 pub mod results;
@@ -39,6 +42,7 @@ pub mod spec;
 pub mod store;
 pub mod summary;
 pub mod table;
+pub mod tradeoff;
 pub mod worker;
 
 pub use campaign::{Campaign, CampaignError};

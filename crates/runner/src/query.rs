@@ -106,11 +106,26 @@ async fn slurm_view(pool: &SqlitePool) -> R<Option<std::collections::HashMap<Str
     Ok(Some(m))
 }
 
+/// The fidelity preset a job ran at and its measured error band (φ, γ), from its stored spec;
+/// no band when the job overrode a knob of its preset.
+fn fidelity_of(r: &SqliteRow) -> (Value, Value, Value) {
+    let spec: Option<String> = r.try_get("spec").ok().flatten();
+    let Some(v) = spec.and_then(|s| serde_json::from_str::<Value>(&s).ok()) else { return (Value::Null, Value::Null, Value::Null) };
+    let fidelity = v.get("fidelity").cloned().unwrap_or(Value::Null);
+    let band = (|| {
+        let f: crate::spec::Fidelity = serde_json::from_value(v.get("fidelity")?.clone()).ok()?;
+        let n: crate::numerics::Numerics = serde_json::from_value(v.get("numerics")?.clone()).ok()?;
+        n.band(f)
+    })();
+    (fidelity, num(band.map(|b| b.phi_deg)), num(band.map(|b| b.gamma)))
+}
+
 /// One row per job: friction angles and steady-state fabric from `job_summaries`.
 pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Table> {
     let sql = format!(
-        "SELECT j.id, j.test, j.load_path, j.mu, j.kn_r, j.status, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf,
-                s.e_inf, s.a_inf, s.a_n_inf, s.a_t_inf
+        "SELECT j.id, j.test, j.load_path, j.mu, j.kn_r, j.status, j.spec, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf,
+                s.e_inf, s.a_inf, s.a_n_inf, s.a_t_inf, s.phi_inf_se_deg, s.eps_t_from, s.eps_t_to,
+                s.gamma_inf_all, s.eps_t_peak, s.steady_note
          FROM jobs j LEFT JOIN job_summaries s ON s.job = j.id WHERE 1{} ORDER BY j.seq",
         scope(campaign)
     );
@@ -121,7 +136,8 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
     let rows = q.fetch_all(pool).await?;
     let columns = [
         "job", "test", "load_path", "mu", "phi_mu_deg", "kn_r", "status", "phi_max_deg", "phi_inf_deg", "gamma_inf",
-        "e_inf", "a_inf", "a_n_inf", "a_t_inf",
+        "e_inf", "a_inf", "a_n_inf", "a_t_inf", "phi_inf_se_deg", "eps_t_from", "eps_t_to", "fidelity",
+        "gamma_inf_all", "eps_t_peak", "steady_note", "phi_band_deg", "gamma_band",
     ];
     Ok(Table {
         columns: columns.iter().map(|s| s.to_string()).collect(),
@@ -129,6 +145,7 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
             .iter()
             .map(|r| {
                 let mu = r.try_get::<Option<f64>, _>("mu").ok().flatten();
+                let (fidelity, phi_band, gamma_band) = fidelity_of(r);
                 vec![
                     opt_text(r, "id"),
                     opt_text(r, "test"),
@@ -144,6 +161,15 @@ pub async fn friction_angles(pool: &SqlitePool, campaign: Option<&str>) -> R<Tab
                     opt_real(r, "a_inf"),
                     opt_real(r, "a_n_inf"),
                     opt_real(r, "a_t_inf"),
+                    opt_real(r, "phi_inf_se_deg"),
+                    opt_real(r, "eps_t_from"),
+                    opt_real(r, "eps_t_to"),
+                    fidelity,
+                    opt_real(r, "gamma_inf_all"),
+                    opt_real(r, "eps_t_peak"),
+                    opt_text(r, "steady_note"),
+                    phi_band,
+                    gamma_band,
                 ]
             })
             .collect(),
@@ -383,4 +409,94 @@ pub async fn histograms(pool: &SqlitePool, job: &str, cycle: u64) -> R<Vec<crate
 pub async fn job_summary(pool: &SqlitePool, job: &str) -> R<Table> {
     let rows = sqlx::query("SELECT * FROM job_summaries WHERE job = ?").bind(job).fetch_all(pool).await?;
     Ok(rows_table(&rows))
+}
+
+/// A regime an extract should be in, as bounds on extract columns: `column<=value` or
+/// `column>=value`, comma-separated (`quasi-static` is [`Regime::QUASI_STATIC`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Regime {
+    /// (column, upper bound?, value).
+    pub bounds: Vec<(String, bool, f64)>,
+}
+
+impl Regime {
+    /// Quasi-static shear: inertial number I ≤ 1e-3 (dense granular flow is rate-independent
+    /// below it: GDR MiDi 2004, da Cruz et al. 2005) and no more than 5% of |σn| carried by the
+    /// global damping's body force.
+    pub const QUASI_STATIC: &'static str = "inertial_number<=1e-3,damping_stress_ratio<=0.05";
+
+    pub fn parse(spec: &str) -> Result<Regime, String> {
+        let spec = if spec == "quasi-static" { Regime::QUASI_STATIC } else { spec };
+        let mut bounds = Vec::new();
+        for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (col, upper, val) = if let Some((c, v)) = part.split_once("<=") {
+                (c, true, v)
+            } else if let Some((c, v)) = part.split_once(">=") {
+                (c, false, v)
+            } else {
+                return Err(format!("regime bound `{part}`: write COLUMN<=VALUE or COLUMN>=VALUE"));
+            };
+            let col = col.trim();
+            if !EXTRACT_REAL_COLUMNS.contains(&col) {
+                return Err(format!("regime bound `{part}`: no extract column `{col}` (columns: {})", EXTRACT_REAL_COLUMNS.join(", ")));
+            }
+            let v: f64 = val.trim().parse().map_err(|_| format!("regime bound `{part}`: `{}` is not a number", val.trim()))?;
+            bounds.push((col.to_string(), upper, v));
+        }
+        if bounds.is_empty() {
+            return Err("an empty regime: give bounds such as inertial_number<=1e-3, or `quasi-static`".into());
+        }
+        Ok(Regime { bounds })
+    }
+
+    /// Append `outside_regime` to an extracts table: null inside, else the bounds broken
+    /// (`inertial_number=2.1e-3>1e-3; …`); a missing value breaks nothing.
+    pub fn flag(&self, t: &mut Table) {
+        let idx: Vec<Option<usize>> = self.bounds.iter().map(|(c, _, _)| t.columns.iter().position(|x| x == c)).collect();
+        for row in &mut t.rows {
+            let broken: Vec<String> = self
+                .bounds
+                .iter()
+                .zip(&idx)
+                .filter_map(|((c, upper, v), i)| {
+                    let x = row.get((*i)?)?.as_f64()?;
+                    let out = if *upper { x > *v } else { x < *v };
+                    out.then(|| format!("{c}={x:.3e}{}{v:e}", if *upper { ">" } else { "<" }))
+                })
+                .collect();
+            row.push(if broken.is_empty() { Value::Null } else { Value::String(broken.join("; ")) });
+        }
+        t.columns.push("outside_regime".into());
+    }
+}
+
+#[cfg(test)]
+mod regime_tests {
+    use super::*;
+
+    #[test]
+    fn regime_bounds_flag_the_extracts_outside_and_bad_specs_are_refused() {
+        let r = Regime::parse("quasi-static").unwrap();
+        assert_eq!(r.bounds.len(), 2);
+        let mut t = Table {
+            columns: vec!["cycle".into(), "inertial_number".into(), "damping_stress_ratio".into()],
+            rows: vec![
+                vec![1.into(), num(Some(5e-4)), num(Some(0.01))],
+                vec![2.into(), num(Some(2e-3)), num(Some(0.3))],
+                vec![3.into(), Value::Null, num(Some(0.01))],
+            ],
+        };
+        r.flag(&mut t);
+        assert_eq!(t.columns.last().unwrap(), "outside_regime");
+        assert_eq!(t.rows[0][3], Value::Null);
+        let s = t.rows[1][3].as_str().unwrap();
+        assert!(s.contains("inertial_number=2.000e-3>1e-3") && s.contains("damping_stress_ratio"), "{s}");
+        assert_eq!(t.rows[2][3], Value::Null);
+        let low = Regime::parse("gamma>=3.5").unwrap();
+        assert_eq!(low.bounds, vec![("gamma".to_string(), false, 3.5)]);
+        assert!(Regime::parse("speed<=1").unwrap_err().contains("no extract column `speed`"));
+        assert!(Regime::parse("gamma=3").unwrap_err().contains("COLUMN<=VALUE"));
+        assert!(Regime::parse("gamma<=x").unwrap_err().contains("not a number"));
+        assert!(Regime::parse("").is_err());
+    }
 }

@@ -1,0 +1,173 @@
+//! The numerical settings of a job — every knob that is a choice of the method rather than of
+//! the material — their presets (`fidelity = "draft" | "standard" | "reference"`, chosen by the
+//! convergence study, `docs/numerics.md`) and the presets' measured error bands. The ranges in
+//! which each knob is stable are dem's (`disco_dem::engine::stability`, their one owner);
+//! [`Numerics::validate`] asks it.
+//!
+//! A job records the preset it started from and the resolved settings (both part of its id), so
+//! `disco query` can say how each row was computed, and a campaign may override any single knob
+//! of a preset (`[numerics]`, or per job).
+
+use serde::{Deserialize, Serialize};
+
+pub use disco_dem::engine::damping::DampingForm;
+
+use crate::spec::Fidelity;
+
+/// The numerical knobs of a job, resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Numerics {
+    /// What global damping acts on while loading ([`DampingForm`]).
+    pub damping: DampingForm,
+    /// Its coefficient: for the viscous forms a fraction of 2/Δt_crit (α = alpha · 2/Δt_crit,
+    /// (4.10), (4.15)), for `local` PFC's α_l.
+    pub alpha: f64,
+    /// Δt as a fraction of the critical step (4.15).
+    pub dt_fraction: f64,
+    /// Multiplier on the campaign's strain rates (2 = twice as fast, half the cycles).
+    pub rate_factor: f64,
+    /// Multiplier on the servo gain (the suggested gain, or the campaign's).
+    pub servo_gain: f64,
+}
+
+/// Time-step fraction the campaign's per-cycle rates and cycle counts refer to.
+pub const FRAC_RATES: f64 = 0.2;
+
+impl Numerics {
+    /// The settings of a preset. Chosen from the convergence study (`scripts/tradeoff.sh`,
+    /// `docs/numerics.md`): `reference` is the most careful setting run on 5 samples (no global
+    /// damping, Δt = 0.1, a quarter of the campaign's rates); `standard` the cheapest setting
+    /// whose φ and γ were within the seed scatter of `reference` (the rate matters, Δt and
+    /// α ≤ 0.003 do not); `draft` the cheapest within the draft budget (|Δφ| ≤ 2°,
+    /// |Δγ| ≤ 0.15, |Δe| ≤ 0.015) that keeps Δt = 0.2 (at 0.3, 1.4× cheaper, the responsive
+    /// boundary's response grows by 1.5 and slow small samples leave its range).
+    pub fn preset(f: Fidelity) -> Numerics {
+        let n = |damping, alpha, dt_fraction, rate_factor| Numerics { damping, alpha, dt_fraction, rate_factor, servo_gain: 1.0 };
+        match f {
+            Fidelity::Draft => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
+            Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 0.25),
+            Fidelity::Reference => n(DampingForm::Absolute, 0.0, 0.1, 0.25),
+        }
+    }
+
+    /// The measured error band of `f`'s preset, for a job that ran at it exactly (`None` when
+    /// the job overrode a knob: the study did not measure that combination).
+    pub fn band(&self, f: Fidelity) -> Option<ErrorBand> {
+        (*self == Numerics::preset(f)).then(|| ErrorBand::of(f))
+    }
+
+    /// Check every knob against its stable range: the ranges are dem's
+    /// (`disco_dem::engine::stability`, their one owner); the servo gain's range is checked on
+    /// the gain itself where the stage is built (`stability::servo_gain`), contact damping there
+    /// too (`stability::contact_damping`), since both depend on the sample.
+    pub fn validate(&self) -> Result<(), String> {
+        use disco_dem::engine::stability;
+        match self.damping {
+            DampingForm::Local => stability::local_damping(self.alpha),
+            _ => stability::loading_damping(self.alpha, self.dt_fraction),
+        }
+        .map_err(|r| format!("alpha = {}: {}", self.alpha, r.reason))?;
+        stability::time_step_fraction(self.dt_fraction).map_err(|r| format!("dt_fraction = {}: {}", self.dt_fraction, r.reason))?;
+        for (name, v) in [("rate_factor", self.rate_factor), ("servo_gain", self.servo_gain)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} = {v}: must be a finite number > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How far a preset's φ and γ lie from the reference's: |mean paired difference| + 2 standard
+/// errors (over samples), rounded up, the larger of the study's two load paths at μ = 0.5
+/// (1000 soft discs, the mean over εt = 20–30%); for `reference`, the same against half its
+/// rate (the slowest run). `docs/numerics.md` has the runs (`scripts/tradeoff.sh`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorBand {
+    /// Half-width for a friction angle (degrees).
+    pub phi_deg: f64,
+    /// Half-width for the coordination number γ (DISC's count).
+    pub gamma: f64,
+}
+
+impl ErrorBand {
+    pub fn of(f: Fidelity) -> ErrorBand {
+        match f {
+            Fidelity::Draft => ErrorBand { phi_deg: DRAFT_BAND.0, gamma: DRAFT_BAND.1 },
+            Fidelity::Standard => ErrorBand { phi_deg: STANDARD_BAND.0, gamma: STANDARD_BAND.1 },
+            Fidelity::Reference => ErrorBand { phi_deg: REFERENCE_BAND.0, gamma: REFERENCE_BAND.1 },
+        }
+    }
+}
+
+/// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md), over
+/// εt = 20–30%, the larger of pure shear and biaxial compression at μ = 0.5: draft against
+/// reference Δφ = +0.99 ± 0.32° (shear, 5 samples) and +1.59 ± 0.84° (compression, 2),
+/// Δγ = −0.109 ± 0.002 and −0.102 ± 0.003; standard Δφ = −0.17 ± 0.94° (3) and −2.11 ± 1.74°
+/// (2), Δγ = −0.010 ± 0.010 and +0.047 ± 0.001; reference against half its rate (shear only)
+/// Δφ = +1.42 ± 0.75°, Δγ = −0.025 ± 0.005 (2 samples: the reference is not converged in the
+/// rate, and its band adds to the others' for their distance from the slowest run).
+const DRAFT_BAND: (f64, f64) = (3.3, 0.12);
+const STANDARD_BAND: (f64, f64) = (5.6, 0.05);
+const REFERENCE_BAND: (f64, f64) = (3.0, 0.04);
+
+/// Inertial number of a deviatoric strain rate `eps_t_rate` (1/time) for discs of mean
+/// diameter `d_mean` and density `rho` at mean stress `sigma_n`: I = ε̇t d̄ √(ρ/|σn|).
+pub fn inertial_number(eps_t_rate: f64, d_mean: f64, rho: f64, sigma_n: f64) -> f64 {
+    eps_t_rate * d_mean * (rho / sigma_n.abs()).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_inside_their_ranges_and_ordered_by_cost() {
+        let [d, s, r] = [Fidelity::Draft, Fidelity::Standard, Fidelity::Reference].map(Numerics::preset);
+        for n in [d, s, r] {
+            n.validate().unwrap();
+        }
+        // Cycles per unit strain ∝ 1/(dt_fraction · rate_factor).
+        let cost = |n: Numerics| 1.0 / (n.dt_fraction * n.rate_factor);
+        assert!(cost(d) < cost(s) && cost(s) < cost(r));
+        assert!(cost(r) / cost(d) >= 5.0, "draft is at least 5× cheaper than reference");
+    }
+
+    #[test]
+    fn a_job_at_a_preset_has_its_band_and_an_overridden_one_none() {
+        for f in [Fidelity::Draft, Fidelity::Standard, Fidelity::Reference] {
+            let b = Numerics::preset(f).band(f).unwrap();
+            assert!(b.phi_deg > 0.0 && b.gamma > 0.0 && b.phi_deg.is_finite());
+            assert_eq!(Numerics { alpha: 0.01, ..Numerics::preset(f) }.band(f), None);
+        }
+        // Draft's knobs under another preset's name are not that preset.
+        assert_eq!(Numerics::preset(Fidelity::Draft).band(Fidelity::Standard), None);
+        // γ: standard is measured tighter than draft (the rate sets γ).
+        assert!(ErrorBand::of(Fidelity::Standard).gamma < ErrorBand::of(Fidelity::Draft).gamma);
+    }
+
+    #[test]
+    fn out_of_range_knobs_say_why_with_dem_s_ranges() {
+        let s = Numerics::preset(Fidelity::Standard);
+        let e = Numerics { dt_fraction: 0.7, ..s }.validate().unwrap_err();
+        assert!(e.starts_with("dt_fraction = 0.7") && e.contains("servo"), "{e}");
+        let e = Numerics { damping: DampingForm::Local, alpha: 1.0, ..s }.validate().unwrap_err();
+        assert!(e.starts_with("alpha = 1") && e.contains("reverse"), "{e}");
+        let e = Numerics { alpha: 0.5, ..s }.validate().unwrap_err();
+        assert!(e.contains("body force"), "{e}");
+        // The update's own limit, αΔt/2 < 1, is dem's too.
+        let e = Numerics { alpha: 0.2, dt_fraction: 0.3, ..s }.validate();
+        assert!(e.is_ok(), "{e:?}");
+        assert!(Numerics { alpha: 0.0, ..s }.validate().is_ok());
+        assert!(Numerics { rate_factor: 0.0, ..s }.validate().is_err());
+        assert!(Numerics { servo_gain: -1.0, ..s }.validate().is_err());
+    }
+
+    #[test]
+    fn inertial_number_of_the_shipped_rate() {
+        // ε̇t = 1e-6 per cycle of Δt = 0.2 · 6.47e-6 (thesis-1000's smallest disc): 0.77/time;
+        // d̄ = 2, ρ = 1, σn = −2e6: I = 1.1e-3.
+        let i = inertial_number(1e-6 / (0.2 * 6.47e-6), 2.0, 1.0, -2.0e6);
+        assert!((i - 1.09e-3).abs() < 1e-5, "{i}");
+    }
+}
