@@ -67,8 +67,19 @@ async fn runs_all_jobs_once_and_queries_them() {
     let id = c.jobs[0].id.clone();
     let ex = query::extracts(&store.read, &id[..6]).await.unwrap();
     assert_eq!(ex.rows.len(), 20);
-    assert_eq!(ex.columns.len(), 40);
-    for c in ["sigma_b_11", "sigma_b_22", "sigma_b_12", "area", "area_in", "mean_unbalanced_ratio"] {
+    assert_eq!(ex.columns.len(), 44);
+    for c in [
+        "sigma_b_11",
+        "sigma_b_22",
+        "sigma_b_12",
+        "area",
+        "area_in",
+        "mean_unbalanced_ratio",
+        "gamma_all",
+        "inertial_number",
+        "damping_stress_ratio",
+        "kinetic_elastic",
+    ] {
         assert!(ex.columns.iter().any(|x| x == c), "column {c}");
     }
     assert_eq!(ex.columns.last().unwrap(), "quasi_static");
@@ -366,4 +377,41 @@ async fn a_job_that_does_not_stop_when_asked_is_left_interrupted_after_the_grace
     assert_eq!(col(&st, "status"), vec!["interrupted"]);
     let log = std::fs::read_to_string(s.logs_dir().join(format!("{}.log", c.jobs[0].id))).unwrap();
     assert!(log.contains("did not stop within"), "{log}");
+}
+
+/// A database of the build before issue 9 (every migration but 0004, which main had gained
+/// 0005 and 0007 without): a reader upgrades it (it can write there; issue 10's rule, see
+/// `dbfile::open_read_pool`), applying 0004 after the later ones, and old rows keep their
+/// meaning (γ over every interior disc moves to `gamma_all`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_older_database_is_upgraded_by_a_reader_and_keeps_its_rows_meaning() {
+    use sqlx::Connection;
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("migrations");
+    std::fs::create_dir(&old).unwrap();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    for e in std::fs::read_dir(&repo).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if !name.starts_with("0004_") {
+            std::fs::copy(e.path(), old.join(&name)).unwrap();
+        }
+    }
+    let db = dir.path().join("old.sqlite");
+    std::fs::File::create(&db).unwrap();
+    let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    sqlx::migrate::Migrator::new(old.as_path()).await.unwrap().run(&mut conn).await.unwrap();
+    sqlx::query("INSERT INTO jobs (id, seq, load_path, mu, kn_r, spec, status, created_at, updated_at) VALUES ('j', 1, 'p', 0.5, 1.0, '{}', 'done', 0, 0)")
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    sqlx::query("INSERT INTO extracts (job, cycle, stage, gamma) VALUES ('j', 10, 0, 3.39)").execute(&mut conn).await.unwrap();
+    conn.close().await.unwrap();
+
+    let pool = store::open_read_pool(&db).await.unwrap();
+    let (g, all): (Option<f64>, Option<f64>) =
+        sqlx::query_as("SELECT gamma, gamma_all FROM extracts WHERE job = 'j'").fetch_one(&pool).await.unwrap();
+    assert_eq!((g, all), (None, Some(3.39)));
+    let versions: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version").fetch_all(&pool).await.unwrap();
+    assert!(versions.contains(&4) && versions.contains(&5) && versions.contains(&7), "{versions:?}");
 }

@@ -19,7 +19,7 @@ use crate::spec::JobSpec;
 
 /// How the executor's thread ended.
 enum Ran {
-    Returned(Result<JobSummary, JobError>),
+    Returned(Result<Box<JobSummary>, JobError>),
     Panicked(String),
     /// Asked to stop, it did not return within `stop_grace`: left behind (its later writes
     /// are refused, its lease being given up).
@@ -162,7 +162,7 @@ async fn execute(sh: &Arc<Shared>, spec: JobSpec, payload: Option<Vec<u8>>, mut 
     loop {
         tokio::select! {
             r = &mut handle => return match r {
-                Ok(Ok(r)) => Ran::Returned(r),
+                Ok(Ok(r)) => Ran::Returned(r.map(Box::new)),
                 Ok(Err(panic)) => Ran::Panicked(crate::executor::panic_message(&*panic)),
                 Err(e) => Ran::ThreadFailed(e.to_string()),
             },
