@@ -124,7 +124,8 @@ pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path, window
     let scope = if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" };
     let sql = format!(
         "SELECT j.id, j.spec, j.cycle, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf, s.e_inf, s.a_inf, s.a_n_inf,
-                s.a_t_inf, (SELECT MIN(start_cycle) FROM stages g WHERE g.job = j.id) AS start
+                s.a_t_inf, (SELECT MIN(start_cycle) FROM stages g WHERE g.job = j.id) AS start,
+                (SELECT MAX(end_cycle) FROM stages g WHERE g.job = j.id) AS end
          FROM jobs j JOIN job_summaries s ON s.job = j.id WHERE j.status = 'done'{scope} ORDER BY j.seq"
     );
     let mut q = sqlx::query(sqlx::AssertSqlSafe(sql));
@@ -170,8 +171,10 @@ pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path, window
             late(&rows, window, |v| v[6]),
             late(&rows, window, |v| v[7]),
         ];
-        let cycle = r.try_get::<i64, _>("cycle")? as f64;
+        // The loading's cycles from its stages (the sample's age in world cycles at both ends);
+        // `jobs.cycle` counts the phase's own cycles since issue 10.
         let start = r.try_get::<Option<i64>, _>("start")?.unwrap_or(0) as f64;
+        let cycle = r.try_get::<Option<i64>, _>("end")?.map_or_else(|| r.try_get::<i64, _>("cycle").map(|c| c as f64 + start), |e| Ok(e as f64))?;
         let discs = discs_of(&spec) as f64;
         let loading = (cycle - start).max(0.0);
         let (variant, reference) = variant_of(&spec);

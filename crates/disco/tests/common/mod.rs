@@ -36,6 +36,9 @@ pub fn campaign(dir: &Path, name: &str, discs: u32, eps_t: f64, mus: &str, mater
 [campaign]
 name = "{name}"
 seed = 11
+# The settings these tests' rates were chosen with (standard's quarter rate leaves the
+# responsive boundary's range on small samples).
+fidelity = "draft"
 [sample]
 distribution = "thesis-1000"
 discs = {discs}
