@@ -67,14 +67,10 @@ enum Cmd {
         campaign: PathBuf,
         #[arg(long)]
         db: PathBuf,
-        /// Parallel jobs (default: the number of cores).
-        #[arg(long)]
-        workers: Option<usize>,
+        #[command(flatten)]
+        pool: cmd_campaign::PoolArgs,
         #[arg(long, value_enum)]
         fidelity: Option<cmd_campaign::FidelityArg>,
-        /// Seconds between checkpoints of a running job (default 60).
-        #[arg(long)]
-        checkpoint_secs: Option<f64>,
         /// Re-queue the campaign's failed jobs first.
         #[arg(long)]
         retry_failed: bool,
@@ -88,10 +84,8 @@ enum Cmd {
     Daemon {
         #[arg(long)]
         db: PathBuf,
-        #[arg(long)]
-        workers: Option<usize>,
-        #[arg(long)]
-        checkpoint_secs: Option<f64>,
+        #[command(flatten)]
+        pool: cmd_campaign::PoolArgs,
     },
     /// Queue a campaign's jobs in a database (idempotent: known jobs are not duplicated);
     /// with `--backend slurm`, also hand them to Slurm as array tasks.
@@ -103,7 +97,7 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "local")]
         backend: cmd_slurm::Backend,
         /// Seconds between checkpoints of a running task (Slurm; default 300).
-        #[arg(long)]
+        #[arg(long, value_parser = cmd_campaign::parse_checkpoint_secs)]
         checkpoint_secs: Option<f64>,
         #[command(flatten)]
         slurm: cmd_slurm::SlurmArgs,
@@ -115,7 +109,7 @@ enum Cmd {
         run_dir: PathBuf,
         #[arg(long)]
         job: String,
-        #[arg(long, default_value_t = 300.0)]
+        #[arg(long, default_value_t = 300.0, value_parser = cmd_campaign::parse_checkpoint_secs)]
         checkpoint_secs: f64,
         /// `<array job>_<task>`: requeue this task on Slurm's time-limit warning (SIGUSR1).
         #[arg(long)]
@@ -189,6 +183,14 @@ enum Cmd {
         #[arg(long)]
         db: PathBuf,
         dir: PathBuf,
+    },
+    /// Copy a database into one new file, consistent even while jobs run (results only:
+    /// unfinished jobs in the copy restart from their beginning).
+    Backup {
+        #[arg(long)]
+        db: PathBuf,
+        /// The copy to write (must not exist).
+        file: PathBuf,
     },
     /// Fabric and contact-force anisotropy of a CSV of contact vectors (nx,ny,fn,ft,l[,nz]).
     Fabric {
@@ -324,6 +326,18 @@ enum PlotWhat {
 }
 
 fn main() -> std::process::ExitCode {
+    // Warnings of the libraries (a checkpoint passed over, a database error being retried)
+    // on stderr; `DISCO_LOG=info` (an env-filter) shows more.
+    // (sqlx's own "slow statement" warnings are left out: a wait for another process's lock
+    // is reported by the runner when it matters.)
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DISCO_LOG").unwrap_or_else(|_| "warn,sqlx=error".into());
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(filter)
+        .with_target(false)
+        .without_time()
+        .init();
     // User-facing errors print their chain ("what: why"), never a backtrace, whatever
     // RUST_BACKTRACE says; panics keep theirs.
     match dispatch(Cli::parse()) {
@@ -345,29 +359,22 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Cmd::Fabric { contacts, bins, format } => cmd_fabric::run(&contacts, bins, format),
-        Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, retry_failed, slurm, fidelity, .. } => {
+        Cmd::Run { campaign, db, backend: cmd_slurm::Backend::Slurm, pool, retry_failed, slurm, fidelity } => {
             if fidelity.is_some() {
                 anyhow::bail!("--fidelity applies to local runs; for Slurm set `fidelity` in the campaign file");
             }
-            cmd_slurm::run(&campaign, &db, &slurm, checkpoint_secs, retry_failed, &PhysicsExecutor)
+            if pool.workers.is_some() || pool.lease_secs.is_some() {
+                anyhow::bail!("--workers and --lease-secs apply to local runs (Slurm runs one task per job)");
+            }
+            cmd_slurm::run(&campaign, &db, &slurm, pool.checkpoint_secs, retry_failed, &PhysicsExecutor)
         }
-        Cmd::Run { campaign, db, workers, fidelity, checkpoint_secs, retry_failed, slurm, .. } => {
+        Cmd::Run { campaign, db, pool, fidelity, retry_failed, slurm, .. } => {
             if slurm.is_set() {
                 anyhow::bail!("the Slurm options need `--backend slurm`");
             }
-            cmd_campaign::run(
-            &campaign,
-            &db,
-            workers,
-            fidelity,
-            checkpoint_secs,
-            retry_failed,
-            Arc::new(PhysicsExecutor),
-        )
+            cmd_campaign::run(&campaign, &db, &pool, fidelity, retry_failed, Arc::new(PhysicsExecutor))
         }
-        Cmd::Daemon { db, workers, checkpoint_secs } => {
-            cmd_campaign::daemon(&db, workers, checkpoint_secs, Arc::new(PhysicsExecutor))
-        }
+        Cmd::Daemon { db, pool } => cmd_campaign::daemon(&db, &pool, Arc::new(PhysicsExecutor)),
         Cmd::Check { campaign, format } => cmd_campaign::check(&campaign, format, &PhysicsExecutor),
         Cmd::Submit { campaign, db, backend: cmd_slurm::Backend::Slurm, checkpoint_secs, slurm } => {
             cmd_slurm::submit(&campaign, &db, &slurm, checkpoint_secs, &PhysicsExecutor)
@@ -408,6 +415,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         },
         Cmd::Report { db, campaign, output } => cmd_plot::report(&db, campaign.as_deref(), output.as_deref()),
         Cmd::Export { db, dir } => cmd_campaign::export(&db, &dir),
+        Cmd::Backup { db, file } => cmd_campaign::backup(&db, &file),
         Cmd::Tradeoff { db, campaign, format, quantities, plot, case, late } => {
             cmd_tradeoff::run(&db, campaign.as_deref(), format, &quantities, plot.as_deref(), case.as_deref(), &late)
         }

@@ -15,13 +15,20 @@
 //! Determinism: the whole test state (`TestRun`: world, apparatus, stage position, pending
 //! events) plus the extracts kept for the summary is the checkpoint; the test does not depend
 //! on how its cycles are sliced, so a resumed job equals an uninterrupted one bit for bit.
+//! Sample preparation is checkpointed the same way (its frictionless stages, a
+//! [`Compacting`], or its friction stages, a [`Finishing`], in progress), so a kill during it
+//! loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
+//!
+//! Progress (`disco status`): phase `preparing` counts the preparation's cycles (its total is
+//! not known in advance: stages end on conditions), phase `loading` counts the test's cycles
+//! from its start against the estimate of its stages.
 
 use serde::{Deserialize, Serialize};
 
 use disco_dem::apparatus::measure::{Measurement, contact_vectors, strain_invariants};
 use disco_dem::engine::damping::Damping;
 use disco_dem::apparatus::control::BoundaryMotion;
-use disco_dem::prep::sample::{self, Sample};
+use disco_dem::prep::sample::{self, Compacting, Finishing, Frictionless, Sample};
 use disco_dem::apparatus::servo::{Component, Servo, suggested_gain};
 use disco_dem::apparatus::stage::{EndCondition, OnDynamic, Relax, Stage};
 use disco_dem::apparatus::test::{EndReason, Event, TestRun};
@@ -31,15 +38,18 @@ use disco_dem::engine::stability::{self, Refusal};
 use disco_dem::{Domain, World};
 use disco_fabric::ContactVector;
 
-use crate::executor::{CheckError, Executor, JobError, JobSink};
+use crate::executor::{CheckError, Executor, JobError, JobSink, MakeSample, Phase};
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 use crate::numerics::{self, FRAC_RATES};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{JobSpec, SAMPLE_FORMAT, StageSpec};
 use crate::summary::summarise;
 
-/// Cycles per slice between checks of `should_stop`/`wants_checkpoint`.
+/// Cycles per slice between checks of `should_stop`/`wants_checkpoint`, for 1000 discs or
+/// fewer; larger samples take slices of [`SLICE_DISC_CYCLES`] disc-cycles (~0.1–0.2 s), so a
+/// stop is never far away.
 const SLICE: u64 = 500;
+const SLICE_DISC_CYCLES: u64 = 500_000;
 /// Time-step fraction the campaign's per-cycle rates refer to (and samples are made at).
 const FRAC_STANDARD: f64 = FRAC_RATES;
 /// Default disc density (thesis units).
@@ -55,16 +65,50 @@ const MAX_EXTRACTS: u64 = 1_000_000;
 /// Most histogram rows (extracts × bins) one job may store (~50 bytes each in the database).
 const MAX_HISTOGRAM_ROWS: u64 = 50_000_000;
 
-/// The executor state that is checkpointed.
+/// The test's state that is checkpointed.
 #[derive(Serialize, Deserialize)]
 struct State {
     run: TestRun,
     /// Extracts so far (for the summary at the end).
     extracts: Vec<Extract>,
+    /// Cycle at which the loading (the first stage) started: the sample's age.
+    load_start: u64,
     /// Cycle at which the current stage started.
     stage_start: u64,
     /// Best estimate of the job's total cycles.
     cycles_total: u64,
+}
+
+/// A checkpoint's payload: the preparation of the job's sample in progress (its frictionless
+/// stages, or its friction stages), or the test.
+#[derive(Deserialize)]
+enum Saved {
+    Compacting(Box<Compacting>),
+    Finishing(Box<Finishing>),
+    Loading(Box<State>),
+}
+
+/// [`Saved`] by reference, for writing (the same encoding).
+#[derive(Serialize)]
+enum SavedRef<'a> {
+    Compacting(&'a Compacting),
+    Finishing(&'a Finishing),
+    Loading(&'a State),
+}
+
+/// Where a checkpointed preparation resumes.
+enum Resume {
+    Compacting(Compacting),
+    Finishing(Finishing),
+}
+
+fn save(s: SavedRef<'_>) -> Result<Vec<u8>, JobError> {
+    postcard::to_stdvec(&s).map_err(fatal)
+}
+
+/// Cycles per slice for a sample of `discs`.
+fn slice_for(discs: usize) -> u64 {
+    (SLICE_DISC_CYCLES / discs.max(1) as u64).clamp(10, SLICE)
 }
 
 /// Runs jobs with the disco DEM engine.
@@ -108,34 +152,140 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 }
 
 /// Prepared sample of a job, shared through the store by jobs with the same
-/// [`JobSpec::sample_key`]. Its frictionless stages, which depend on neither μ nor K0 (most
-/// of a preparation's cycles), are stored on their own and shared more widely: by every job
-/// whose sample differs only in those.
-fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink) -> Result<Sample, JobError> {
+/// [`JobSpec::sample_key`], made in two parts as `disco_dem` makes it: the frictionless
+/// stages, which depend on neither μ nor K0 (most of a preparation's cycles), are stored on
+/// their own and shared more widely, by every job whose sample differs only in those; the
+/// friction stages finish the job's sample from them. Each part runs in slices between which
+/// it checkpoints (resuming `resume`, a part checkpointed before) and stops when asked. A
+/// stored sample or frictionless state that does not decode is made again and replaced.
+fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = job.sample_key();
     let base_key = format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16));
-    let base = sink.sample(&base_key, &mut || {
+    let slice = slice_for(spec.sizes.iter().map(|s| s.1).sum());
+    let (mut compacting, mut finishing) = match resume {
+        Some(Resume::Compacting(c)) => (Some(c), None),
+        Some(Resume::Finishing(f)) => (None, Some(f)),
+        None => (None, None),
+    };
+    let mut make_base = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
         let t = std::time::Instant::now();
-        let f = sample::compact_frictionless(&spec).map_err(fatal)?;
+        let mut c = match compacting.take() {
+            Some(c) => {
+                tracing::info!(cycle = c.cycle(), "frictionless stages of the sample resumed from their checkpoint");
+                c
+            }
+            None => {
+                sink.phase(Phase::Preparing, "placing discs");
+                let stop = || sink.should_stop();
+                match Compacting::new_until(&spec, &stop).map_err(fatal)? {
+                    Some(c) => c,
+                    None => return Err(JobError::Interrupted),
+                }
+            }
+        };
+        let f = in_slices(sink, &mut c, slice)?;
         tracing::info!(stage_cycles = ?f.stage_cycles, wall_s = t.elapsed().as_secs_f64(), "frictionless stages of the sample");
         postcard::to_stdvec(&f).map_err(fatal)
-    })?;
-    let bytes = sink.sample(&key, &mut || {
+    };
+    let mut make = |sink: &mut dyn JobSink| -> Result<Vec<u8>, JobError> {
         let t = std::time::Instant::now();
-        let f = postcard::from_bytes(&base).map_err(|e| JobError::Retryable(format!("stored frictionless sample is unreadable: {e}")))?;
-        let s = sample::finish(&spec, f).map_err(fatal)?;
+        let mut f = match finishing.take() {
+            Some(f) => {
+                tracing::info!(cycle = f.cycle(), "friction stages of the sample resumed from their checkpoint");
+                f
+            }
+            None => Finishing::new(&spec, stored(sink, &base_key, &mut make_base)?).map_err(fatal)?,
+        };
+        let c0 = f.cycle();
+        let s = in_slices(sink, &mut f, slice)?;
         tracing::info!(
             e0 = s.report.e0,
             gamma0 = s.report.gamma0,
             core_stress_ratio = s.report.core_stress_ratio,
             stage_cycles = ?s.report.stage_cycles,
+            cycles = s.world.cycle() - c0,
             wall_s = t.elapsed().as_secs_f64(),
             "prepared sample"
         );
         postcard::to_stdvec(&s).map_err(fatal)
-    })?;
-    postcard::from_bytes(&bytes).map_err(|e| JobError::Retryable(format!("stored sample is unreadable: {e}")))
+    };
+    stored(sink, &key, &mut make)
+}
+
+/// What the store holds under `key` (made by `make` if nothing is), decoded; made again and
+/// replaced if it does not decode (a stale blob of an older build).
+fn stored<T: serde::de::DeserializeOwned>(sink: &mut dyn JobSink, key: &str, make: &mut MakeSample<'_>) -> Result<T, JobError> {
+    let bytes = sink.sample(key, make)?;
+    match postcard::from_bytes(&bytes) {
+        Ok(t) => Ok(t),
+        Err(e) => {
+            let bytes = sink.remake_sample(key, &e.to_string(), make)?;
+            postcard::from_bytes(&bytes).map_err(|e| fatal(format!("the prepared sample `{key}` does not decode: {e}")))
+        }
+    }
+}
+
+/// One part of a sample preparation as the executor runs it.
+trait Part {
+    type Made;
+    fn cycle(&self) -> u64;
+    fn stage(&self) -> String;
+    fn saved(&self) -> SavedRef<'_>;
+    fn advance(&mut self, cycles: u64) -> Result<Option<Self::Made>, sample::SampleError>;
+}
+
+impl Part for Compacting {
+    type Made = Frictionless;
+    fn cycle(&self) -> u64 {
+        Compacting::cycle(self)
+    }
+    fn stage(&self) -> String {
+        Compacting::stage(self)
+    }
+    fn saved(&self) -> SavedRef<'_> {
+        SavedRef::Compacting(self)
+    }
+    fn advance(&mut self, cycles: u64) -> Result<Option<Frictionless>, sample::SampleError> {
+        Compacting::advance(self, cycles)
+    }
+}
+
+impl Part for Finishing {
+    type Made = Sample;
+    fn cycle(&self) -> u64 {
+        Finishing::cycle(self)
+    }
+    fn stage(&self) -> String {
+        Finishing::stage(self)
+    }
+    fn saved(&self) -> SavedRef<'_> {
+        SavedRef::Finishing(self)
+    }
+    fn advance(&mut self, cycles: u64) -> Result<Option<Sample>, sample::SampleError> {
+        Finishing::advance(self, cycles)
+    }
+}
+
+/// Run a part of the preparation to its end, `slice` cycles at a time: between slices it
+/// reports its stage and cycles, checkpoints when the sink wants one, and stops (after a
+/// checkpoint) when asked.
+fn in_slices<P: Part>(sink: &mut dyn JobSink, p: &mut P, slice: u64) -> Result<P::Made, JobError> {
+    loop {
+        sink.phase(Phase::Preparing, &p.stage());
+        let cycle = p.cycle();
+        if sink.should_stop() {
+            sink.checkpoint(cycle, save(p.saved())?)?;
+            return Err(JobError::Interrupted);
+        }
+        if sink.wants_checkpoint(cycle) {
+            sink.checkpoint(cycle, save(p.saved())?)?;
+        }
+        if let Some(made) = p.advance(slice).map_err(fatal)? {
+            return Ok(made);
+        }
+        sink.progress(p.cycle(), 0);
+    }
 }
 
 /// The dem stage for one campaign stage.
@@ -250,11 +400,11 @@ fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> 
     Ok(stages)
 }
 
-fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
+fn new_state(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> Result<State, JobError> {
     if job.stages.is_empty() {
         return Err(fatal("the job has no stages"));
     }
-    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink)?;
+    let Sample { mut world, apparatus, .. } = prepared_sample(job, sink, resume)?;
     world.set_friction(job.material.mu);
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
@@ -263,7 +413,7 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink) -> Result<State, JobError> {
     let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
-    Ok(State { run, extracts: Vec::new(), stage_start: start, cycles_total: start + cycles_total })
+    Ok(State { run, extracts: Vec::new(), load_start: start, stage_start: start, cycles_total: start + cycles_total })
 }
 
 /// Density and mean diameter of a scene's discs (for the inertial number).
@@ -478,15 +628,22 @@ impl Executor for PhysicsExecutor {
 
     fn execute(&self, job: &JobSpec, resume: Option<Vec<u8>>, sink: &mut dyn JobSink) -> Result<JobSummary, JobError> {
         let bins = (job.extract.bins as usize).max(1);
-        let mut st: State = match resume {
-            Some(bytes) => {
-                let s: State = postcard::from_bytes(&bytes)
-                    .map_err(|e| JobError::Retryable(format!("checkpoint does not decode: {e}")))?;
+        let saved = match resume {
+            Some(bytes) => Some(postcard::from_bytes::<Saved>(&bytes).map_err(|e| JobError::BadCheckpoint(e.to_string()))?),
+            None => None,
+        };
+        let mut st: State = match saved {
+            Some(Saved::Loading(s)) => {
                 tracing::info!(cycle = s.run.cycle(), "resumed from checkpoint");
-                s
+                *s
             }
-            None => {
-                let s = new_state(job, sink)?;
+            prep => {
+                let resume = match prep {
+                    Some(Saved::Compacting(c)) => Some(Resume::Compacting(*c)),
+                    Some(Saved::Finishing(f)) => Some(Resume::Finishing(*f)),
+                    _ => None,
+                };
+                let s = new_state(job, sink, resume)?;
                 sink.stage(StageEvent {
                     index: 0,
                     name: stage_name(&s.run, 0),
@@ -497,21 +654,26 @@ impl Executor for PhysicsExecutor {
                 s
             }
         };
+        let slice = slice_for(st.run.world.discs().len());
+        let n_stages = st.run.stages.len();
         // Wall time of the loading alone (the sample is ready), for the job log.
         let (t0, c0) = (std::time::Instant::now(), st.run.cycle());
         loop {
             let cycle = st.run.cycle();
+            let k = st.run.stage.min(n_stages.saturating_sub(1));
+            sink.phase(Phase::Loading, &format!("{}/{n_stages} {}", k + 1, stage_name(&st.run, k)));
+            // With the phase (which resets the counts): a status never shows the loading without
+            // its total while the first slice runs (seconds on a loaded machine).
+            sink.progress(cycle - st.load_start, st.cycles_total.max(cycle) - st.load_start);
             if sink.should_stop() {
-                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
-                sink.checkpoint(cycle, bytes)?;
+                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
                 return Err(JobError::Interrupted);
             }
             if sink.wants_checkpoint(cycle) {
-                let bytes = postcard::to_stdvec(&st).map_err(fatal)?;
-                sink.checkpoint(cycle, bytes)?;
+                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
             }
             // The engine names the cause and the (test's) cycle; the job's stage is said here.
-            let ev = st.run.advance(SLICE).map_err(|e| {
+            let ev = st.run.advance(slice).map_err(|e| {
                 let k = st.run.stage;
                 fatal(format!(
                     "stage {} '{}', {} cycles into it: {e}",
@@ -580,10 +742,10 @@ impl Executor for PhysicsExecutor {
             }
             let now = st.run.cycle();
             st.cycles_total = st.cycles_total.max(now);
-            sink.progress(now, st.cycles_total);
+            sink.progress(now - st.load_start, st.cycles_total - st.load_start);
         }
         let now = st.run.cycle();
-        sink.progress(now, now);
+        sink.progress(now - st.load_start, now - st.load_start);
         // (Since this process took the job up, if it resumed one.)
         tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
         Ok(summarise(&st.extracts, &job.steady))

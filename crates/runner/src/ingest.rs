@@ -1,7 +1,9 @@
 //! Writer-side operations of the Slurm backend: submitted tasks, ingested result segments,
 //! Slurm's view of the tasks. Each [`SlurmOp`] runs inside one `BEGIN IMMEDIATE` transaction
 //! of the store's writer, so a segment's rows and the record that it was ingested commit
-//! together: exactly once, across processes, whatever crashes.
+//! together: exactly once, across processes, whatever crashes. A segment whose epoch is not
+//! its job's current one is refused (recorded as seen, nothing stored): the same fence as the
+//! local workers' writes (`queue.rs`).
 
 use sqlx::{Row, SqliteConnection};
 
@@ -52,7 +54,8 @@ pub enum SlurmOp {
     /// Ingest one segment: 1, or 0 if it was ingested before.
     Segment(SegmentIn),
     /// A running attempt's progress file.
-    Progress { job: String, cycle: u64, cycles_total: u64 },
+    /// `phase` and `stage` as the worker's progress file names them (`None`: unchanged).
+    Progress { job: String, cycle: u64, cycles_total: u64, phase: Option<String>, stage: Option<String> },
     /// What squeue/sacct said: (job, slurm id, info); how many jobs were released.
     View { tasks: Vec<(String, String, TaskInfo)> },
 }
@@ -90,8 +93,8 @@ pub(crate) async fn apply(conn: &mut SqliteConnection, op: &SlurmOp, now: i64) -
             n
         }
         SlurmOp::Segment(s) => ingest_segment(conn, s, now).await? as u64,
-        SlurmOp::Progress { job, cycle, cycles_total } => {
-            queue::slurm_progress(conn, job, *cycle, *cycles_total, now).await?;
+        SlurmOp::Progress { job, cycle, cycles_total, phase, stage } => {
+            queue::slurm_progress(conn, job, *cycle, *cycles_total, phase.as_deref(), stage.as_deref(), now).await?;
             0
         }
         SlurmOp::View { tasks } => {
@@ -112,10 +115,24 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
     }
     let seg = &s.seg;
     let job = seg.job.as_str();
-    let Some(spec) = sqlx::query("SELECT spec FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await? else {
+    let Some(spec) = sqlx::query("SELECT spec, epoch FROM jobs WHERE id = ?").bind(job).fetch_optional(&mut *conn).await? else {
         tracing::warn!(path = %s.path, "result segment of a job this database does not have: skipped");
         return Ok(false);
     };
+    let epoch: i64 = spec.try_get("epoch")?;
+    if seg.epoch != epoch {
+        // The fence: written under an older claim (a task reported ended that wrote on, or a
+        // job since claimed by a local worker or submitted again). Its rows are not stored;
+        // the path is recorded so that it is not read again.
+        tracing::warn!(
+            job,
+            path = %s.path,
+            "result segment of claim {} refused: the job's claim is now {epoch} (another worker holds or held it since)",
+            seg.epoch
+        );
+        record_seen(conn, s, now).await?;
+        return Ok(false);
+    }
     if seg.seq == 1 {
         // A new attempt: rows after its resume point are from a lost attempt.
         store::trim_after(conn, job, seg.resume_cycle).await?;
@@ -140,23 +157,31 @@ async fn ingest_segment(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) ->
                         .ok()
                         .and_then(|j| serde_json::to_string(&j.sample).ok())
                         .unwrap_or_default();
-                    store::put_sample(conn, key, &sample, data, now).await?;
+                    store::put_sample(conn, key, &sample, data, false, now).await?;
                 }
             }
-            Record::Progress { cycle, cycles_total } => queue::slurm_progress(conn, job, *cycle, *cycles_total, now).await?,
+            Record::Progress { cycle, cycles_total } => {
+                queue::slurm_progress(conn, job, *cycle, *cycles_total, None, None, now).await?
+            }
             Record::End(end) => queue::slurm_end(conn, job, end, now).await?,
         }
     }
+    record_seen(conn, s, now).await?;
+    Ok(true)
+}
+
+/// The segment was read: never again (committed with whatever it stored).
+async fn record_seen(conn: &mut SqliteConnection, s: &SegmentIn, now: i64) -> Result<(), sqlx::Error> {
     sqlx::query("INSERT INTO result_segments (path, job, attempt, seq, crc, ingested_at) VALUES (?,?,?,?,?,?)")
         .bind(&s.path)
-        .bind(job)
-        .bind(seg.attempt as i64)
-        .bind(seg.seq as i64)
+        .bind(&s.seg.job)
+        .bind(s.seg.attempt as i64)
+        .bind(s.seg.seq as i64)
         .bind(s.crc as i64)
         .bind(now)
         .execute(&mut *conn)
         .await?;
-    Ok(true)
+    Ok(())
 }
 
 /// Record Slurm's view of one task; release the job once the task is over. Returns whether

@@ -14,6 +14,10 @@
 //! first deletes rows after its resume cycle, as the local runner does before resuming, so a
 //! lost attempt's rows past its last checkpoint never survive beside the new attempt's.
 //!
+//! Fencing: a segment carries the epoch of the claim its task was submitted with; one of
+//! another epoch (a task Slurm reported ended but whose process wrote on, a job since claimed
+//! by a local worker or submitted again) is recorded as seen and its rows are refused.
+//!
 //! Payload: postcard of [`Segment`]; framing: [`crate::atomic_file::frame`] with magic
 //! `DISCOSEG`.
 
@@ -25,7 +29,8 @@ use crate::atomic_file;
 use crate::results::{Extract, Histogram, JobSummary, StageEvent};
 
 const MAGIC: &[u8; 8] = b"DISCOSEG";
-const VERSION: u32 = 1;
+/// 2: segments carry the claim's epoch (issue 10).
+const VERSION: u32 = 2;
 
 /// Why an attempt stopped early.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -65,6 +70,9 @@ pub enum Record {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
     pub job: String,
+    /// The epoch of the submission's claim ([`crate::rundir::Claim`]): the fence ingestion
+    /// checks, as every local write checks its lease's epoch.
+    pub epoch: i64,
     pub attempt: u32,
     pub seq: u32,
     /// Segment 1 only: the cycle of the checkpoint the attempt resumed from (`None`: from the
@@ -73,6 +81,17 @@ pub struct Segment {
     /// Who ran it (host, pid, Slurm task), for the log.
     pub worker: String,
     pub records: Vec<Record>,
+}
+
+/// Format 1: [`Segment`] without the epoch.
+#[derive(Deserialize)]
+struct SegmentV1 {
+    job: String,
+    attempt: u32,
+    seq: u32,
+    resume_cycle: Option<u64>,
+    worker: String,
+    records: Vec<Record>,
 }
 
 impl Segment {
@@ -89,8 +108,15 @@ impl Segment {
         Ok(atomic_file::frame(MAGIC, VERSION, &payload))
     }
 
-    /// Decode and verify; returns the segment and the file's CRC.
+    /// Decode and verify; returns the segment and the file's CRC. A format-1 segment (written
+    /// by a build before the epoch fence, for a job claimed before it) reads as epoch 0, the
+    /// epoch the schema upgrade gives such jobs: results in flight across the upgrade are kept.
     pub fn decode(b: &[u8]) -> Result<(Segment, u32), String> {
+        if let Ok((payload, crc)) = atomic_file::unframe(MAGIC, 1, b) {
+            let v1: SegmentV1 = postcard::from_bytes(payload).map_err(|e| format!("undecodable: {e}"))?;
+            let SegmentV1 { job, attempt, seq, resume_cycle, worker, records } = v1;
+            return Ok((Segment { job, epoch: 0, attempt, seq, resume_cycle, worker, records }, crc));
+        }
         let (payload, crc) = atomic_file::unframe(MAGIC, VERSION, b)?;
         let s: Segment = postcard::from_bytes(payload).map_err(|e| format!("undecodable: {e}"))?;
         Ok((s, crc))
@@ -132,6 +158,7 @@ mod tests {
         let h = vec![Histogram { bin: 0, theta: 0.087, count: 12, fn_mean: Some(1.5e4), ft_mean: None, l_mean: Some(0.98) }];
         Segment {
             job: "abc".into(),
+            epoch: 3,
             attempt,
             seq,
             resume_cycle: Some(0),
@@ -152,6 +179,26 @@ mod tests {
         let Record::Extract(e, _) = &back.records[0] else { panic!() };
         assert_eq!(e.eps_t.unwrap().to_bits(), (0.1f64 + 0.2).to_bits());
         assert!(matches!(back.end(), Some(End::Interrupted { requeued: true, .. })));
+    }
+
+    /// A segment written by the build before the fence (format 1: no epoch field) reads as
+    /// epoch 0.
+    #[test]
+    fn a_format_1_segment_reads_as_epoch_0() {
+        #[derive(Serialize)]
+        struct V1<'a> {
+            job: &'a str,
+            attempt: u32,
+            seq: u32,
+            resume_cycle: Option<u64>,
+            worker: &'a str,
+            records: &'a [Record],
+        }
+        let s = seg(1, 2);
+        let v1 = V1 { job: &s.job, attempt: 1, seq: 2, resume_cycle: s.resume_cycle, worker: &s.worker, records: &s.records };
+        let img = atomic_file::frame(MAGIC, 1, &postcard::to_stdvec(&v1).unwrap());
+        let (back, _) = Segment::decode(&img).unwrap();
+        assert_eq!(back, Segment { epoch: 0, ..s });
     }
 
     #[test]

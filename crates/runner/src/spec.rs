@@ -248,6 +248,20 @@ pub struct JobSpec {
 /// differ only in μ or K0. 4: `World` records its damping form and reference field.
 pub const SAMPLE_FORMAT: u32 = 4;
 
+/// Length of a job id: hex digits of [`JobSpec::identity`].
+pub const JOB_ID_LEN: usize = 12;
+
+/// A job id is exactly [`JOB_ID_LEN`] lower-case hex digits. Ids read back from a database
+/// become file names (checkpoint folders, logs) only after this check, so a crafted or
+/// damaged database can never make the runner touch a path outside its side folder.
+pub fn check_job_id(id: &str) -> Result<(), String> {
+    if id.len() == JOB_ID_LEN && id.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) {
+        Ok(())
+    } else {
+        Err(format!("`{}` is not a job id ({JOB_ID_LEN} hex digits)", id.escape_debug()))
+    }
+}
+
 impl JobSpec {
     /// Job id: 12 hex digits over the spec without `id`, `remarks` and `params` (documentation
     /// and provenance, not physics). `test` is included: Table 5.1 has tests (1003, 1011) with
@@ -264,7 +278,7 @@ impl JobSpec {
             m.remove("params");
             m.insert("sample".into(), self.sample.identity_value());
         }
-        crate::identity::hash_hex(&v, 12)
+        crate::identity::hash_hex(&v, JOB_ID_LEN)
     }
 
     /// The friction the job's sample is compacted with: the shared sample's, else the job's.

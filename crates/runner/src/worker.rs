@@ -17,9 +17,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::checkpoint::CheckpointDir;
-use crate::executor::{Executor, JobError, JobSink, panic_message};
+use crate::executor::{Executor, JobError, JobSink, MakeSample, Phase, panic_message};
 use crate::results::{Extract, Histogram, StageEvent};
-use crate::rundir::RunDir;
+use crate::rundir::{Claim, RunDir};
 use crate::segment::{self, End, Record, Segment, StopReason};
 use crate::snapshot::Snapshot;
 use crate::spec::JobSpec;
@@ -98,21 +98,64 @@ fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default().trim().to_string()
 }
 
-/// Whether an earlier attempt already ended the job for good (done or failed).
-pub fn finished(run: &RunDir, job: &str) -> bool {
-    segment::list(&run.results(job)).iter().any(|(_, _, p)| {
-        std::fs::read(p)
-            .ok()
-            .and_then(|b| Segment::decode(&b).ok())
-            .is_some_and(|(s, _)| matches!(s.end(), Some(End::Done { .. } | End::Failed { .. })))
-    })
+/// The job's segments of claim `epoch` (unreadable ones skipped).
+fn own_segments(run: &RunDir, job: &str, epoch: i64) -> impl Iterator<Item = Segment> {
+    segment::list(&run.results(job))
+        .into_iter()
+        .filter_map(|(_, _, p)| std::fs::read(p).ok().and_then(|b| Segment::decode(&b).ok()))
+        .map(|(s, _)| s)
+        .filter(move |s| s.epoch == epoch)
+}
+
+/// Whether an earlier attempt of this claim already ended the job for good (done or failed).
+/// Outcomes of older claims do not count: a failed job submitted again (`--retry-failed`)
+/// runs again.
+pub fn finished(run: &RunDir, job: &str, epoch: i64) -> bool {
+    own_segments(run, job, epoch).any(|s| matches!(s.end(), Some(End::Done { .. } | End::Failed { .. })))
+}
+
+/// The checkpoint an attempt resumes from: the newest file that verifies and is one the claim
+/// names (the database trusts it) or one a segment of this claim recorded, with the CRC
+/// recorded. Any other file (one written after its segment's record was lost, or by a task
+/// whose results are refused) is passed over, as the local runner passes over checkpoints
+/// without a record: the rows it depends on might not be stored.
+pub fn resume_point(run: &RunDir, job: &str, claim: &Claim) -> Option<(u64, Vec<u8>)> {
+    let mut trusted = claim.checkpoints.clone();
+    for s in own_segments(run, job, claim.epoch) {
+        for r in s.records {
+            if let Record::Checkpoint { cycle, crc, .. } = r {
+                trusted.push((cycle, crc));
+            }
+        }
+    }
+    let ckpts = run.checkpoints();
+    for (cycle, _) in ckpts.list(job) {
+        if !trusted.iter().any(|t| t.0 == cycle) {
+            tracing::warn!(job, cycle, "checkpoint has no record of this claim: not used");
+            continue;
+        }
+        match ckpts.load(job, cycle) {
+            Ok((payload, crc)) if trusted.contains(&(cycle, crc)) => return Some((cycle, payload)),
+            Ok((_, crc)) => tracing::warn!(job, cycle, "checkpoint is not the one recorded (CRC {crc:08x}): using an older one"),
+            Err(e) => tracing::warn!(job, cycle, "checkpoint is invalid ({e}): using an older one"),
+        }
+    }
+    None
 }
 
 /// Run the job to an outcome (see the module docs). Errors are about the run directory
 /// itself (no spec, unwritable): nothing could be recorded.
 pub async fn run(exec: Arc<dyn Executor>, cfg: WorkerConfig, flags: StopFlags) -> Result<WorkerExit, String> {
     let spec = cfg.run.read_spec(&cfg.job)?;
-    if finished(&cfg.run, &cfg.job) {
+    let claim = if cfg.run.claim(&cfg.job).exists() {
+        cfg.run.read_claim(&cfg.job)?
+    } else {
+        // Submitted by a build before the fence: such jobs have epoch 0 after the schema
+        // upgrade, and the format-1 segments of their earlier attempts read as epoch 0.
+        tracing::warn!(job = %cfg.job, "no claim.json in the run directory (submitted by an older disco): claim 0");
+        Claim { epoch: 0, checkpoints: vec![] }
+    };
+    if finished(&cfg.run, &cfg.job, claim.epoch) {
         return Ok(WorkerExit::AlreadyFinished);
     }
     let who = format!(
@@ -125,13 +168,14 @@ pub async fn run(exec: Arc<dyn Executor>, cfg: WorkerConfig, flags: StopFlags) -
     loop {
         tries += 1;
         let attempt = cfg.run.claim_attempt(&cfg.job, &who).map_err(|e| format!("claiming an attempt: {e}"))?;
-        match run_attempt(&exec, &cfg, &spec, &flags, attempt, &who).await? {
+        match run_attempt(&exec, &cfg, &spec, &claim, &flags, attempt, &who).await? {
             Attempt::Retry(e) if tries < MAX_TRIES => {
                 tracing::warn!(job = %cfg.job, attempt, "attempt failed, retrying from the newest checkpoint: {e}");
             }
             Attempt::Retry(e) => {
                 let error = format!("{e} (after {tries} attempts)");
-                write_end(&cfg, attempt, u32::MAX, &who, vec![Record::End(End::Failed { error: error.clone() })])?;
+                let end = vec![Record::End(End::Failed { error: error.clone() })];
+                write_end(&cfg, claim.epoch, attempt, u32::MAX, &who, end)?;
                 return Ok(WorkerExit::Failed(error));
             }
             Attempt::Exit(x) => return Ok(x),
@@ -146,8 +190,8 @@ enum Attempt {
 
 /// A segment of attempt `attempt` after the sink's last one (`seq = u32::MAX` only for the
 /// failure record written after the sink is gone: it sorts last).
-fn write_end(cfg: &WorkerConfig, attempt: u32, seq: u32, who: &str, records: Vec<Record>) -> Result<(), String> {
-    Segment { job: cfg.job.clone(), attempt, seq, resume_cycle: None, worker: who.to_string(), records }
+fn write_end(cfg: &WorkerConfig, epoch: i64, attempt: u32, seq: u32, who: &str, records: Vec<Record>) -> Result<(), String> {
+    Segment { job: cfg.job.clone(), epoch, attempt, seq, resume_cycle: None, worker: who.to_string(), records }
         .write(&cfg.run.results(&cfg.job))
         .map(|_| ())
 }
@@ -156,31 +200,42 @@ async fn run_attempt(
     exec: &Arc<dyn Executor>,
     cfg: &WorkerConfig,
     spec: &JobSpec,
+    claim: &Claim,
     flags: &StopFlags,
     attempt: u32,
     who: &str,
 ) -> Result<Attempt, String> {
     let ckpts = cfg.run.checkpoints();
-    let (c2, j2) = (ckpts.clone(), cfg.job.clone());
-    let resume = tokio::task::spawn_blocking(move || c2.load_newest_valid(&j2)).await.ok().flatten();
+    let (r2, j2, c2) = (cfg.run.clone(), cfg.job.clone(), claim.clone());
+    let resume = tokio::task::spawn_blocking(move || resume_point(&r2, &j2, &c2)).await.ok().flatten();
     let resume_cycle = resume.as_ref().map(|r| r.0);
     let results = cfg.run.results(&cfg.job);
     // Segment 1 names the resume point at once: ingestion trims a lost attempt's rows by it.
-    Segment { job: cfg.job.clone(), attempt, seq: 1, resume_cycle, worker: who.to_string(), records: vec![] }
+    Segment { job: cfg.job.clone(), epoch: claim.epoch, attempt, seq: 1, resume_cycle, worker: who.to_string(), records: vec![] }
         .write(&results)?;
     tracing::info!(job = %cfg.job, attempt, resume = ?resume_cycle, "worker starting job");
 
-    let live = Arc::new(Live { cycle: AtomicU64::new(resume_cycle.unwrap_or(0)), total: AtomicU64::new(0) });
+    // Progress counts within the executor's phase (as `disco status` shows it).
+    let live = Arc::new(Live {
+        cycle: AtomicU64::new(0),
+        total: AtomicU64::new(0),
+        phase: Default::default(),
+        changed: AtomicBool::new(false),
+    });
     let done = Arc::new(AtomicBool::new(false));
     let ticker = {
         let (live, done, path) = (live.clone(), done.clone(), cfg.run.progress(&cfg.job));
         tokio::spawn(async move {
             let mut last = Instant::now() - Duration::from_secs(10);
             while !done.load(Ordering::SeqCst) {
-                if last.elapsed() >= Duration::from_secs(2) {
+                // Every 2 s, and at once when the phase changes.
+                if live.changed.swap(false, Ordering::SeqCst) || last.elapsed() >= Duration::from_secs(2) {
                     last = Instant::now();
+                    let (phase, stage) = live.phase.lock().map(|g| g.clone()).unwrap_or_default();
                     let p = serde_json::json!({
                         "attempt": attempt,
+                        "phase": phase.map(|p| p.as_str()),
+                        "stage": stage,
                         "cycle": live.cycle.load(Ordering::Relaxed),
                         "cycles_total": live.total.load(Ordering::Relaxed),
                         "updated_ms": crate::store::now_ms(),
@@ -193,6 +248,7 @@ async fn run_attempt(
     };
     let mut sink = FileSink {
         job: cfg.job.clone(),
+        epoch: claim.epoch,
         attempt,
         seq: 1,
         who: who.to_string(),
@@ -238,6 +294,19 @@ async fn run_attempt(
         }
         Ok(Err(JobError::Fatal(e))) => End::Failed { error: e },
         Ok(Err(JobError::Retryable(e))) => return Ok(Attempt::Retry(e)),
+        Ok(Err(JobError::BadCheckpoint(e))) => {
+            // Set the checkpoint aside (kept for inspection as `.bad`): the next try resumes
+            // from an older one.
+            let c = resume_cycle.unwrap_or(0);
+            if let Ok(p) = ckpts.path(&cfg.job, c) {
+                let mut bad = p.clone().into_os_string();
+                bad.push(".bad");
+                let _ = std::fs::rename(&p, bad);
+            }
+            let why = format!("checkpoint at cycle {c} is invalid (it does not decode: {e}): using an older one");
+            tracing::warn!(job = %cfg.job, "{why}");
+            return Ok(Attempt::Retry(why));
+        }
         Err(p) => return Ok(Attempt::Retry(format!("executor panicked: {}", panic_message(&*p)))),
     };
     sink.buffer.push(progress);
@@ -272,14 +341,19 @@ async fn requeue(task: &str) {
 }
 
 struct Live {
+    /// Within the phase, as `disco status` shows it.
     cycle: AtomicU64,
     total: AtomicU64,
+    phase: std::sync::Mutex<(Option<Phase>, String)>,
+    /// The phase or stage changed since the progress file was written.
+    changed: AtomicBool,
 }
 
 /// The [`JobSink`] of a worker: rows are buffered and written as a segment before each
 /// checkpoint (so the checkpoint never runs ahead of the rows) and at the end.
 struct FileSink {
     job: String,
+    epoch: i64,
     attempt: u32,
     /// Sequence number of the last segment written.
     seq: u32,
@@ -300,6 +374,7 @@ impl FileSink {
         self.seq += 1;
         let seg = Segment {
             job: self.job.clone(),
+            epoch: self.epoch,
             attempt: self.attempt,
             seq: self.seq,
             resume_cycle: None,
@@ -310,9 +385,23 @@ impl FileSink {
     }
 }
 
+impl FileSink {
+    /// A sample just made: into the run directory (over a stale one), and named in the next
+    /// segment.
+    fn store_sample(&mut self, key: &str, data: Vec<u8>) -> Result<Vec<u8>, JobError> {
+        let path = self.run.sample(key);
+        // Jobs of one run sharing a sample may both make it: the same bytes (deterministic),
+        // and the rename keeps the file whole.
+        crate::atomic_file::write_atomic(&path, &CheckpointDir::encode(key, 0, &data))
+            .map_err(|e| JobError::Retryable(format!("storing the sample at {}: {e}", path.display())))?;
+        self.buffer.push(Record::Sample { key: key.to_string() });
+        tracing::info!(key, "prepared sample stored in the run directory");
+        Ok(data)
+    }
+}
+
 impl JobSink for FileSink {
     fn extract(&mut self, e: Extract, h: Vec<Histogram>) {
-        self.live.cycle.fetch_max(e.cycle, Ordering::Relaxed);
         self.buffer.push(Record::Extract(Box::new(e), h));
     }
 
@@ -322,8 +411,8 @@ impl JobSink for FileSink {
 
     fn checkpoint(&mut self, cycle: u64, state: Vec<u8>) -> Result<(), JobError> {
         // Order rule: the rows ≤ cycle are durable before the checkpoint exists.
-        let total = self.live.total.load(Ordering::Relaxed);
-        self.buffer.push(Record::Progress { cycle, cycles_total: total.max(cycle) });
+        let (done, total) = (self.live.cycle.load(Ordering::Relaxed), self.live.total.load(Ordering::Relaxed));
+        self.buffer.push(Record::Progress { cycle: done, cycles_total: total.max(done) });
         self.flush().map_err(|e| JobError::Retryable(format!("writing results failed: {e}")))?;
         let meta = self.ckpts.write(&self.job, cycle, &state).map_err(|e| JobError::Retryable(e.to_string()))?;
         self.buffer.push(Record::Checkpoint {
@@ -334,7 +423,6 @@ impl JobSink for FileSink {
         });
         self.last_ckpt = Instant::now();
         self.new_checkpoint = Some(cycle);
-        self.live.cycle.fetch_max(cycle, Ordering::Relaxed);
         tracing::debug!(cycle, bytes = state.len(), "checkpoint written");
         Ok(())
     }
@@ -348,6 +436,19 @@ impl JobSink for FileSink {
         self.buffer.push(Record::Stage(ev));
     }
 
+    fn phase(&mut self, phase: Phase, stage: &str) {
+        if let Ok(mut g) = self.live.phase.lock()
+            && (g.0 != Some(phase) || g.1 != stage)
+        {
+            if g.0 != Some(phase) {
+                self.live.cycle.store(0, Ordering::Relaxed);
+                self.live.total.store(0, Ordering::Relaxed);
+            }
+            *g = (Some(phase), stage.to_string());
+            self.live.changed.store(true, Ordering::SeqCst);
+        }
+    }
+
     fn should_stop(&self) -> bool {
         self.flags.stopping()
     }
@@ -356,11 +457,7 @@ impl JobSink for FileSink {
         self.should_stop() || self.last_ckpt.elapsed().as_secs_f64() >= self.checkpoint_secs
     }
 
-    fn sample(
-        &mut self,
-        key: &str,
-        make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>,
-    ) -> Result<Vec<u8>, JobError> {
+    fn sample(&mut self, key: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
         let path = self.run.sample(key);
         if let Ok(b) = std::fs::read(&path) {
             match CheckpointDir::decode(&b) {
@@ -371,13 +468,13 @@ impl JobSink for FileSink {
                 _ => tracing::warn!(key, "stored sample {} is damaged: making it again", path.display()),
             }
         }
-        let data = make()?;
-        // Jobs of one run sharing a sample may both make it: the same bytes (deterministic),
-        // and the rename keeps the file whole.
-        crate::atomic_file::write_atomic(&path, &CheckpointDir::encode(key, 0, &data))
-            .map_err(|e| JobError::Retryable(format!("storing the sample at {}: {e}", path.display())))?;
-        self.buffer.push(Record::Sample { key: key.to_string() });
-        tracing::info!(key, "prepared sample stored in the run directory");
-        Ok(data)
+        let data = make(self)?;
+        self.store_sample(key, data)
+    }
+
+    fn remake_sample(&mut self, key: &str, why: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
+        tracing::warn!(key, "the stored prepared sample does not decode ({why}): preparing it again to replace it");
+        let data = make(self)?;
+        self.store_sample(key, data)
     }
 }

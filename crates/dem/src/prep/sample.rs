@@ -46,7 +46,7 @@ use crate::engine::health::DemError;
 use crate::engine::material::DiscType;
 use crate::apparatus::servo::{Component, Servo, suggested_gain};
 use crate::apparatus::stage::{EndCondition, Relax, Stage};
-use crate::apparatus::test::{Event, TestError, TestRun};
+use crate::apparatus::test::{EndReason, Event, TestError, TestRun};
 use crate::engine::world::World;
 
 #[derive(Debug, Clone, Error, PartialEq)]
@@ -203,7 +203,16 @@ impl Grid {
 }
 
 /// Steps 1 and 2: placement and geometric pre-compaction. Returns centres and type indices.
-pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError> {
+pub fn place(spec: &SampleSpec) -> Result<Placed, SampleError> {
+    place_until(spec, &|| false).map(|p| p.expect("never stopped"))
+}
+
+/// Disc centres and type indices of a placement.
+pub type Placed = (Vec<[f64; 2]>, Vec<u32>);
+
+/// [`place`], giving up (`Ok(None)`) as soon as `stop` says so: placing 10 000 discs takes
+/// seconds, 40 000 half a minute (measured), and a runner must be able to stop meanwhile.
+pub fn place_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Placed>, SampleError> {
     spec.validate()?;
     let mut rng = Pcg64::seed_from_u64(spec.seed);
     let mut ty: Vec<u32> = Vec::new();
@@ -232,6 +241,9 @@ pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError
         })
     };
     for k in 0..ty.len() {
+        if k % 64 == 0 && stop() {
+            return Ok(None);
+        }
         let r = radius(ty[k]);
         let mut placed = false;
         for _ in 0..200 {
@@ -255,12 +267,15 @@ pub fn place(spec: &SampleSpec) -> Result<(Vec<[f64; 2]>, Vec<u32>), SampleError
             return Err(SampleError::Invalid(format!("could not place disc {k} of radius {r}")));
         }
     }
-    precompact(&mut pos, &ty, spec, rmax);
-    Ok((pos, ty))
+    if !precompact(&mut pos, &ty, spec, rmax, stop) {
+        return Ok(None);
+    }
+    Ok(Some((pos, ty)))
 }
 
 /// Geometric pre-compaction toward the origin, nearest first, never overlapping.
-fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
+/// False if `stop` cut it short.
+fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64, stop: &dyn Fn() -> bool) -> bool {
     let radius = |k: usize| spec.sizes[ty[k] as usize].0;
     let n = pos.len();
     let mut grid = Grid::new(2.0 * rmax);
@@ -299,6 +314,9 @@ fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
     let mut order: Vec<usize> = (0..n).collect();
     let mean_r = (0..n).map(radius).sum::<f64>() / n as f64;
     for _pass in 0..400 {
+        if stop() {
+            return false;
+        }
         order.sort_by(|&a, &b| {
             let (pa, pb) = (pos[a], pos[b]);
             (pa[0] * pa[0] + pa[1] * pa[1]).total_cmp(&(pb[0] * pb[0] + pb[1] * pb[1])).then(a.cmp(&b))
@@ -355,6 +373,7 @@ fn precompact(pos: &mut [[f64; 2]], ty: &[u32], spec: &SampleSpec, rmax: f64) {
             break;
         }
     }
+    true
 }
 
 fn no_overlap(
@@ -468,7 +487,7 @@ pub struct Frictionless {
     pub apparatus: Apparatus,
     pub solid_fraction_geometric: f64,
     pub stage_cycles: Vec<u64>,
-    pub stage_ends: Vec<crate::apparatus::test::EndReason>,
+    pub stage_ends: Vec<EndReason>,
 }
 
 impl SampleSpec {
@@ -484,140 +503,349 @@ pub fn prepare(spec: &SampleSpec) -> Result<Sample, SampleError> {
     finish(spec, compact_frictionless(spec)?)
 }
 
-/// Steps 1 and 2 and the frictionless stages of step 3. Fails if the mode-1 approach never
-/// reaches its stress; the hydrostatic stage may end at its cycle limit (the report shows it).
+/// Steps 1 and 2 and the frictionless stages of step 3 in one call: a [`Compacting`] run to
+/// its end. Fails if the mode-1 approach never reaches its stress; the hydrostatic stage may
+/// end at its cycle limit (the report shows it).
 pub fn compact_frictionless(spec: &SampleSpec) -> Result<Frictionless, SampleError> {
-    let (pos, ty) = place(spec)?;
-    let mut w = World::new(spec.types(0.0), Domain::Open)?;
-    // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
-    let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
-    let mut perm: Vec<usize> = (0..pos.len()).collect();
-    perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
-    for &k in &perm {
-        w.add_disc(pos[k][0], pos[k][1], ty[k]);
-    }
-    w.set_time_step_fraction(spec.time_step_fraction)?;
-    w.set_global_damping(w.damping_of_fraction(spec.damping));
-    let mut app = Apparatus::new(&mut w);
-    let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
-    app.refresh(&mut w);
-    let mut stages = compaction_stages(spec, w.params.dt);
-    stages.truncate(2);
-    let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
-    let mut run = TestRun::new(w, app, stages, vec![])?;
-    let mut stage_cycles = Vec::new();
-    let mut stage_ends = Vec::new();
-    let mut last = None;
+    let mut c = Compacting::new(spec)?;
     loop {
-        match run.advance(u64::MAX)? {
-            Event::Extract(m) => last = Some(*m),
-            Event::StageDone { stage, reason } => {
-                stage_cycles.push(run.stage_cycles);
-                stage_ends.push(reason);
-                // The frictionless stage may stop at its cycle limit (the sample is then less
-                // settled, which the report shows); the mode-1 approach must reach its stress.
-                if reason == crate::apparatus::test::EndReason::CycleLimit && stage == 0 {
-                    let m = last.as_ref();
-                    return Err(SampleError::NotConverged {
-                        stage: names[stage].clone(),
-                        cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
-                        what: m.map_or(String::new(), |m| {
-                            format!(
-                                "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
-                                m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
-                            )
-                        }),
-                    });
-                }
-            }
-            Event::Finished(_) => break,
-            Event::Progress => {}
+        if let Some(f) = c.advance(u64::MAX)? {
+            return Ok(f);
         }
     }
-    let TestRun { world, apparatus, .. } = run;
-    Ok(Frictionless { world, apparatus, solid_fraction_geometric, stage_cycles, stage_ends })
 }
 
 /// The friction stages of step 3 from a [`Frictionless`] state made with the same
-/// [`SampleSpec::frictionless_key`]: the test's friction with servos on σ11, σ22 and σ12,
-/// then the relaxation, repeated while the relaxed stress is off its target.
+/// [`SampleSpec::frictionless_key`], in one call: a [`Finishing`] run to its end.
 pub fn finish(spec: &SampleSpec, base: Frictionless) -> Result<Sample, SampleError> {
-    let Frictionless { world, apparatus, solid_fraction_geometric, mut stage_cycles, mut stage_ends } = base;
-    let friction = compaction_stages(spec, world.params.dt).split_off(2);
-    let mut run = TestRun::new(world, apparatus, friction, vec![])?;
-    let mut last = None;
+    let mut f = Finishing::new(spec, base)?;
     loop {
-        match run.advance(u64::MAX)? {
-            Event::Extract(m) => last = Some(*m),
-            Event::StageDone { reason, .. } => {
-                stage_cycles.push(run.stage_cycles);
-                stage_ends.push(reason);
-            }
-            Event::Finished(_) => break,
-            Event::Progress => {}
+        if let Some(s) = f.advance(u64::MAX)? {
+            return Ok(s);
         }
     }
-    let mut final_state = last.ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
-    let TestRun { mut world, mut apparatus, .. } = run;
-    // A sample still creeping when the friction stage ended loses stress when the boundary
-    // is frozen (measured: 40% for 4000 discs). Servo and relax again until the relaxed
-    // stress is within 2% of the target (at most 4 more rounds).
-    let last_two = compaction_stages(spec, world.params.dt).split_off(2);
-    let off = |m: &Measurement| {
-        (m.stress[0][0] - 2.0 * spec.sigma_n / (1.0 + spec.k0))
-            .abs()
-            .max((m.stress[1][1] - 2.0 * spec.k0 * spec.sigma_n / (1.0 + spec.k0)).abs())
-            / spec.sigma_n.abs()
-    };
-    for _ in 0..4 {
-        if off(&final_state) < 0.02 {
-            break;
+}
+
+/// Re-runs of the last two compaction stages when the relaxed stress is off its target.
+const MAX_ROUNDS: u32 = 4;
+
+/// One step of a preparation's test run within a budget of cycles, which it reduces by the
+/// cycles run. Like [`TestRun::advance`], nothing depends on how the cycles are sliced.
+fn step(run: &mut TestRun, budget: &mut u64) -> Result<Event, SampleError> {
+    let before = run.cycle();
+    let ev = run.advance(*budget)?;
+    *budget = budget.saturating_sub(run.cycle() - before);
+    Ok(ev)
+}
+
+/// `"k/n name"` of a run's current stage, counted among the preparation's `n` stages from
+/// `first` (the two parts of a preparation are two test runs).
+fn stage_label(run: &TestRun, first: usize, n: usize) -> String {
+    let k = run.stage.min(run.stages.len().saturating_sub(1));
+    let name = run.stages.get(k).map_or("", |s| s.name.as_str());
+    format!("{}/{n} {name}", first + k + 1)
+}
+
+/// The frictionless stages in progress ([`compact_frictionless`] as a resumable state
+/// machine): a runner advances it a slice of cycles at a time, checkpoints it (it is
+/// serde-serialisable) and stops between slices. Nothing depends on the slicing, so a run
+/// stopped, stored and restored gives the bit-identical [`Frictionless`] state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Compacting {
+    run: TestRun,
+    names: Vec<String>,
+    /// The mode-1 stage's cycle cap as the spec states it (for its error).
+    max_cycles: u64,
+    solid_fraction_geometric: f64,
+    stage_cycles: Vec<u64>,
+    stage_ends: Vec<EndReason>,
+    /// The latest measurement (for the error of a mode-1 stage that does not converge).
+    last: Option<Measurement>,
+    /// Both stages have ended: [`Compacting::advance`] only hands out the state.
+    complete: bool,
+}
+
+impl Compacting {
+    /// Placement and geometric pre-compaction (steps 1–2, 0.2 s for 1000 discs), and the
+    /// frictionless stages ready to run.
+    pub fn new(spec: &SampleSpec) -> Result<Compacting, SampleError> {
+        Compacting::new_until(spec, &|| false).map(|c| c.expect("never stopped"))
+    }
+
+    /// [`Compacting::new`], giving up (`Ok(None)`) as soon as `stop` says so (placement is
+    /// not checkpointed: it is redone, identically, next time).
+    pub fn new_until(spec: &SampleSpec, stop: &dyn Fn() -> bool) -> Result<Option<Compacting>, SampleError> {
+        let Some((pos, ty)) = place_until(spec, stop)? else { return Ok(None) };
+        let mut w = World::new(spec.types(0.0), Domain::Open)?;
+        // Renumber in row-major order of a coarse grid, so neighbours are near in memory.
+        let cell = 8.0 * spec.sizes.iter().map(|s| s.0).fold(0.0, f64::max);
+        let mut perm: Vec<usize> = (0..pos.len()).collect();
+        perm.sort_by_key(|&k| (((pos[k][1] / cell).floor() as i64), (pos[k][0] * 1e6) as i64, k));
+        for &k in &perm {
+            w.add_disc(pos[k][0], pos[k][1], ty[k]);
         }
-        let mut rerun = TestRun::new(world, apparatus, last_two.clone(), vec![])?;
-        rerun.run_to_end(|e| {
-            if let Event::Extract(m) = e {
-                final_state = (**m).clone();
-            }
-            if let Event::StageDone { reason, .. } = e {
-                stage_ends.push(*reason);
-            }
-        })?;
-        stage_cycles.push(rerun.stage_cycles);
-        TestRun { world, apparatus, .. } = rerun;
+        w.set_time_step_fraction(spec.time_step_fraction)?;
+        w.set_global_damping(w.damping_of_fraction(spec.damping));
+        let mut app = Apparatus::new(&mut w);
+        let solid_fraction_geometric = w.discs.solid_area() / app.boundary.area;
+        app.refresh(&mut w);
+        let mut stages = compaction_stages(spec, w.params.dt);
+        stages.truncate(2);
+        let names: Vec<String> = stages.iter().map(|s| s.name.clone()).collect();
+        let run = TestRun::new(w, app, stages, vec![])?;
+        Ok(Some(Compacting {
+            run,
+            names,
+            max_cycles: (spec.max_cycles as f64 * stiffness_scale(spec)).round() as u64,
+            solid_fraction_geometric,
+            stage_cycles: Vec::new(),
+            stage_ends: Vec::new(),
+            last: None,
+            complete: false,
+        }))
     }
-    // A sample that never reached its stress is not a sample of the test asked for: fail.
-    if off(&final_state) > 0.05 {
-        return Err(SampleError::NotConverged {
-            stage: "relaxation (boundary frozen)".into(),
-            cycles: world.cycle,
-            what: format!(
-                "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after 4 re-compactions \
-                 (out-of-balance ratio {:.2e}): the packing does not hold its stress once the boundary is frozen \
-                 (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, and |σn|/kn·r outside \
-                 the range of `stability::confining_stress`)",
-                final_state.stress[0][0],
-                final_state.stress[1][1],
-                100.0 * off(&final_state),
-                spec.sigma_n,
-                final_state.balance.ratio
-            ),
-        });
+
+    /// Cycles run so far.
+    pub fn cycle(&self) -> u64 {
+        self.run.cycle()
     }
-    let p = packing(&world, &apparatus.boundary);
-    let b = &apparatus.boundary;
-    let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
-    let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
-    Ok(Sample {
-        report: SampleReport {
-            e0: p.void_ratio,
-            gamma0: p.gamma,
-            core_stress_ratio,
+
+    /// Where the preparation is, for progress displays: `"2/4 hydrostatic servo (μ = 0)"`.
+    pub fn stage(&self) -> String {
+        stage_label(&self.run, 0, 4)
+    }
+
+    /// Run at most `max_cycles` more cycles: `Some(state)` when the frictionless stages are
+    /// complete (later calls return it again), `None` when the budget ran out first.
+    pub fn advance(&mut self, max_cycles: u64) -> Result<Option<Frictionless>, SampleError> {
+        let mut budget = max_cycles;
+        while !self.complete && budget > 0 {
+            match step(&mut self.run, &mut budget)? {
+                Event::Progress => return Ok(None),
+                Event::Extract(m) => self.last = Some(*m),
+                Event::StageDone { stage, reason } => {
+                    self.stage_cycles.push(self.run.stage_cycles);
+                    self.stage_ends.push(reason);
+                    // The frictionless stage may stop at its cycle limit (the sample is then
+                    // less settled, which the report shows); the mode-1 approach must reach
+                    // its stress.
+                    if reason == EndReason::CycleLimit && stage == 0 {
+                        return Err(SampleError::NotConverged {
+                            stage: self.names[stage].clone(),
+                            cycles: self.max_cycles,
+                            what: self.last.as_ref().map_or(String::new(), |m| {
+                                format!(
+                                    "σ = [{:.4e}, {:.4e}, {:.4e}], out-of-balance ratio {:.2e}",
+                                    m.stress[0][0], m.stress[1][1], m.stress[0][1], m.balance.ratio
+                                )
+                            }),
+                        });
+                    }
+                }
+                Event::Finished(_) => self.complete = true,
+            }
+        }
+        Ok(self.complete.then(|| Frictionless {
+            world: self.run.world.clone(),
+            apparatus: self.run.apparatus.clone(),
+            solid_fraction_geometric: self.solid_fraction_geometric,
+            stage_cycles: self.stage_cycles.clone(),
+            stage_ends: self.stage_ends.clone(),
+        }))
+    }
+}
+
+/// The friction stages in progress ([`finish`] as a resumable state machine, like
+/// [`Compacting`]): the test's friction with servos on σ11, σ22 and σ12, then the
+/// relaxation, repeated while the relaxed stress is off its target.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Finishing {
+    spec: SampleSpec,
+    run: TestRun,
+    /// 0: the friction stages; k ≥ 1: the k-th re-run of them (at most [`MAX_ROUNDS`]).
+    round: u32,
+    solid_fraction_geometric: f64,
+    stage_cycles: Vec<u64>,
+    stage_ends: Vec<EndReason>,
+    /// The latest measurement (the sample's final state once the last round ends).
+    last: Option<Measurement>,
+    /// The last round has ended: [`Finishing::advance`] only hands out the sample.
+    complete: bool,
+}
+
+impl Finishing {
+    /// The friction stages ready to run on `base` (made with the same
+    /// [`SampleSpec::frictionless_key`] as `spec`).
+    pub fn new(spec: &SampleSpec, base: Frictionless) -> Result<Finishing, SampleError> {
+        let Frictionless { world, apparatus, solid_fraction_geometric, stage_cycles, stage_ends } = base;
+        let friction = compaction_stages(spec, world.params.dt).split_off(2);
+        let run = TestRun::new(world, apparatus, friction, vec![])?;
+        Ok(Finishing {
+            spec: spec.clone(),
+            run,
+            round: 0,
             solid_fraction_geometric,
             stage_cycles,
             stage_ends,
-            final_state,
-        },
-        world,
-        apparatus,
-    })
+            last: None,
+            complete: false,
+        })
+    }
+
+    /// Cycles run so far (the frictionless stages' included).
+    pub fn cycle(&self) -> u64 {
+        self.run.cycle()
+    }
+
+    /// Where the preparation is, for progress displays: `"3/4 equilibrium with friction"`,
+    /// or `"re-compaction 1: 3/4 equilibrium with friction"`.
+    pub fn stage(&self) -> String {
+        let label = stage_label(&self.run, 2, 4);
+        if self.round == 0 { label } else { format!("re-compaction {}: {label}", self.round) }
+    }
+
+    /// Relative deviation of a measured stress from the spec's target.
+    fn off(&self, m: &Measurement) -> f64 {
+        let (sn, k0) = (self.spec.sigma_n, self.spec.k0);
+        (m.stress[0][0] - 2.0 * sn / (1.0 + k0)).abs().max((m.stress[1][1] - 2.0 * k0 * sn / (1.0 + k0)).abs()) / sn.abs()
+    }
+
+    /// Run at most `max_cycles` more cycles: `Some(sample)` when the preparation is complete
+    /// (later calls return it again), `None` when the budget ran out first.
+    pub fn advance(&mut self, max_cycles: u64) -> Result<Option<Sample>, SampleError> {
+        let mut budget = max_cycles;
+        while !self.complete && budget > 0 {
+            match step(&mut self.run, &mut budget)? {
+                Event::Progress => return Ok(None),
+                Event::Extract(m) => self.last = Some(*m),
+                Event::StageDone { reason, .. } => {
+                    if self.round == 0 {
+                        self.stage_cycles.push(self.run.stage_cycles);
+                    }
+                    self.stage_ends.push(reason);
+                }
+                Event::Finished(_) => {
+                    if self.round > 0 {
+                        self.stage_cycles.push(self.run.stage_cycles);
+                    }
+                    let last = self.last.as_ref().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+                    // A sample still creeping when the friction stage ended loses stress when
+                    // the boundary is frozen (measured: 40% for 4000 discs). Servo and relax
+                    // again until the relaxed stress is within 2% of the target.
+                    if self.round < MAX_ROUNDS && self.off(last) >= 0.02 {
+                        let again = compaction_stages(&self.spec, self.run.world.params.dt).split_off(2);
+                        let (w, a) = (self.run.world.clone(), self.run.apparatus.clone());
+                        self.run = TestRun::new(w, a, again, vec![])?;
+                        self.round += 1;
+                    } else {
+                        self.complete = true;
+                    }
+                }
+            }
+        }
+        if self.complete { self.sample().map(Some) } else { Ok(None) }
+    }
+
+    /// The prepared sample, once the last round has ended.
+    fn sample(&self) -> Result<Sample, SampleError> {
+        let spec = &self.spec;
+        let final_state = self.last.clone().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
+        let (world, apparatus) = (self.run.world.clone(), self.run.apparatus.clone());
+        // A sample that never reached its stress is not a sample of the test asked for: fail.
+        if self.off(&final_state) > 0.05 {
+            return Err(SampleError::NotConverged {
+                stage: "relaxation (boundary frozen)".into(),
+                cycles: world.cycle,
+                what: format!(
+                    "the relaxed stress σ = [{:.4e}, {:.4e}] is {:.0}% off the target σn = {:.4e} after {MAX_ROUNDS} \
+                     re-compactions (out-of-balance ratio {:.2e}): the packing does not hold its stress once the \
+                     boundary is frozen (seen with very few discs, one radius or a radius ratio of 10, K0 far from 1, \
+                     and |σn|/kn·r outside the range of `stability::confining_stress`)",
+                    final_state.stress[0][0],
+                    final_state.stress[1][1],
+                    100.0 * self.off(&final_state),
+                    spec.sigma_n,
+                    final_state.balance.ratio
+                ),
+            });
+        }
+        let p = packing(&world, &apparatus.boundary);
+        let b = &apparatus.boundary;
+        let core = Circle { centre: b.centroid, radius: 0.5 * (b.area / std::f64::consts::PI).sqrt() };
+        let core_stress_ratio = sub_assembly(&world, &core).invariants.sigma_n / final_state.stress_inv.sigma_n;
+        Ok(Sample {
+            report: SampleReport {
+                e0: p.void_ratio,
+                gamma0: p.gamma,
+                core_stress_ratio,
+                solid_fraction_geometric: self.solid_fraction_geometric,
+                stage_cycles: self.stage_cycles.clone(),
+                stage_ends: self.stage_ends.clone(),
+                final_state,
+            },
+            world,
+            apparatus,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Serialised and restored between every slice, as a runner's checkpoints do.
+    fn restored<T: Serialize + serde::de::DeserializeOwned>(t: &T) -> T {
+        postcard::from_bytes(&postcard::to_stdvec(t).unwrap()).unwrap()
+    }
+
+    /// Both parts of a preparation advanced in small slices, serialised and restored between
+    /// every one, make the bit-identical frictionless state of [`compact_frictionless`] and
+    /// the bit-identical outcome of [`finish`] for two μ sharing that state: μ = 0.5 a
+    /// sample after a re-compaction round, μ = 0.1 the same refusal (its relaxed stress stays
+    /// 6% off).
+    #[test]
+    fn a_sliced_and_restored_preparation_equals_compact_frictionless_and_finish() {
+        let sizes = crate::prep::sizes::scaled(&crate::prep::sizes::named("thesis-1000").unwrap(), 60);
+        let spec = SampleSpec::thesis(sizes, 0.5, 5);
+        let base = compact_frictionless(&spec).unwrap();
+        let mut c = Compacting::new(&spec).unwrap();
+        let mut slices = 0;
+        let sliced_base = loop {
+            c = restored(&c);
+            slices += 1;
+            if let Some(f) = c.advance(7_919).unwrap() {
+                break f;
+            }
+        };
+        assert!(slices > 5, "the frictionless stages were cut {slices} times");
+        assert_eq!(postcard::to_stdvec(&sliced_base).unwrap(), postcard::to_stdvec(&base).unwrap());
+        assert_eq!(c.advance(1).unwrap().map(|f| f.world.cycle), Some(base.world.cycle), "done stays done");
+        let bytes = |s: Result<Sample, SampleError>| s.map(|s| postcard::to_stdvec(&s).unwrap());
+        for mu in [0.5, 0.1] {
+            let spec = SampleSpec { mu, ..spec.clone() };
+            assert_eq!(spec.frictionless_key(), SampleSpec { mu: 0.5, ..spec.clone() }.frictionless_key());
+            let whole = finish(&spec, base.clone());
+            // The runner finishes from the stored (serialised) frictionless state.
+            let mut f = Finishing::new(&spec, restored(&sliced_base)).unwrap();
+            let mut slices = 0;
+            let sliced = loop {
+                f = restored(&f);
+                slices += 1;
+                match f.advance(3_001) {
+                    Ok(None) => {}
+                    Ok(Some(s)) => break Ok(s),
+                    Err(e) => break Err(e),
+                }
+            };
+            assert!(slices > 5, "μ = {mu}: the friction stages were cut {slices} times");
+            if mu == 0.5 {
+                let s = whole.as_ref().expect("μ = 0.5 makes a sample");
+                assert!(s.report.stage_cycles.len() > 4, "a re-compaction round ran: {:?}", s.report.stage_cycles);
+                assert_eq!(f.advance(1).unwrap().map(|s| s.world.cycle), Some(s.world.cycle), "done stays done");
+            } else {
+                assert!(matches!(whole, Err(SampleError::NotConverged { .. })), "μ = 0.1 is refused: {:?}", whole.as_ref().err());
+            }
+            assert_eq!(bytes(sliced), bytes(whole), "μ = {mu}");
+        }
+    }
 }

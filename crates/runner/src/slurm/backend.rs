@@ -69,9 +69,16 @@ pub fn plan_scripts(s: &SlurmSettings, campaign: &str, jobs: &[String], max_arra
 /// jobs submitted `max_submits` times).
 pub async fn submit(store: &Store, c: &Campaign, s: &SlurmSettings, auto: Option<i64>) -> R<Vec<ArraySubmitted>> {
     let run = RunDir::new(&s.run_dir).map_err(|e| BackendError::RunDir(s.run_dir.clone(), e.to_string()))?;
-    let owner = format!("slurm-submit:{}:{}", std::process::id(), store::now_ms());
+    // The reservation's owner has a lock file like a local pool's: if this process dies before
+    // it hands the jobs to their tasks (or gives them back), the next run, daemon or submit
+    // sees the lock free and releases them.
+    let owner = format!("slurm-submit:{}", crate::owner::owner_id());
+    let owners = store.owners_dir();
+    let _lock = crate::owner::OwnerFile::create(&owners, &owner, "submit", 0)
+        .map_err(|e| StoreError::Other(format!("creating the lock file of this process in {}: {e}", owners.display())))?;
+    crate::scheduler::reap_dead_owners(&store.writer, &store.read, &owner, &owners).await?;
     store.writer.slurm(SlurmOp::Reserve { campaign: c.name.clone(), owner: owner.clone(), auto }).await?;
-    let rows = sqlx::query("SELECT id, spec FROM jobs WHERE lease_owner = ? ORDER BY seq")
+    let rows = sqlx::query("SELECT id, spec, epoch FROM jobs WHERE lease_owner = ? ORDER BY seq")
         .bind(&owner)
         .fetch_all(&store.read)
         .await
@@ -99,10 +106,12 @@ async fn send(
     for r in rows {
         let id: String = r.try_get("id").map_err(StoreError::from)?;
         let spec: String = r.try_get("spec").map_err(StoreError::from)?;
+        let epoch: i64 = r.try_get("epoch").map_err(StoreError::from)?;
         crate::rundir::check_job_id(&id).map_err(rd_err)?;
         // The stored spec, byte for byte: what a local worker would run.
         crate::atomic_file::write_atomic(&run.spec(&id), spec.as_bytes()).map_err(|e| rd_err(e.to_string()))?;
         carry_local_checkpoint(&local, &run.checkpoints(), &id);
+        write_claim(&store.read, run, &id, epoch).await?;
         ids.push(id);
     }
     std::fs::create_dir_all(run.slurm()).map_err(|e| rd_err(e.to_string()))?;
@@ -122,6 +131,21 @@ async fn send(
         out.push(ArraySubmitted { array_job, script: path, jobs });
     }
     Ok(out)
+}
+
+/// Hand the task its claim: the job's epoch, and the checkpoints the database trusts (recorded,
+/// with every extract row they depend on still stored), the only ones besides its own it may
+/// resume from.
+pub async fn write_claim(read: &SqlitePool, run: &RunDir, job: &str, epoch: i64) -> R<()> {
+    let mut checkpoints = Vec::new();
+    for (cycle, crc, need) in store::checkpoint_records(read, job).await? {
+        let have = store::extracts_upto(read, job, cycle).await?;
+        if need.is_none_or(|n| have >= n) {
+            checkpoints.push((cycle, crc));
+        }
+    }
+    let claim = crate::rundir::Claim { epoch, checkpoints };
+    run.write_claim(job, &claim).map_err(|e| BackendError::RunDir(run.root().to_path_buf(), e.to_string()))
 }
 
 /// A job that ran locally for a while continues on Slurm from its newest local checkpoint
@@ -203,9 +227,9 @@ pub async fn ingest_all(store: &Store) -> Result<FollowReport, StoreError> {
             sqlx::query_scalar("SELECT status FROM jobs WHERE id = ?").bind(&job).fetch_optional(&store.read).await?;
         if t.try_get::<i64, _>("active")? == 1
             && status.as_deref() == Some("running")
-            && let Some((cycle, total)) = read_progress(&run.progress(&job))
+            && let Some((cycle, total, phase, stage)) = read_progress(&run.progress(&job))
         {
-            store.writer.slurm(SlurmOp::Progress { job: job.clone(), cycle, cycles_total: total }).await?;
+            store.writer.slurm(SlurmOp::Progress { job: job.clone(), cycle, cycles_total: total, phase, stage }).await?;
         }
     }
     Ok(rep)
@@ -247,9 +271,13 @@ async fn ingest_job(store: &Store, run: &RunDir, job: &str, done: &HashSet<Strin
     Ok(n)
 }
 
-fn read_progress(p: &Path) -> Option<(u64, u64)> {
+/// (cycle, cycles_total, phase, stage) of a worker's progress file; a phase name this build
+/// does not know is left out.
+fn read_progress(p: &Path) -> Option<(u64, u64, Option<String>, Option<String>)> {
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).ok()?).ok()?;
-    Some((v.get("cycle")?.as_u64()?, v.get("cycles_total")?.as_u64()?))
+    let phase = v.get("phase").and_then(|p| p.as_str()).and_then(crate::executor::Phase::parse).map(|p| p.as_str().to_string());
+    let stage = v.get("stage").and_then(|s| s.as_str()).map(str::to_string);
+    Some((v.get("cycle")?.as_u64()?, v.get("cycles_total")?.as_u64()?, phase, stage))
 }
 
 /// `disco cancel` of a job held by a Slurm task: scancel it (the worker checkpoints on the

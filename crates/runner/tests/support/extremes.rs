@@ -30,6 +30,7 @@ use disco_dem::apparatus::test::{Event, TestRun};
 use disco_dem::prep::sample::{self, Sample};
 use disco_dem::prep::sizes;
 use disco_dem::{DiscType, Domain, Stiffness, World};
+use disco_runner::executor::MakeSample;
 use disco_runner::{Campaign, Executor, Extract, Histogram, JobError, JobSink, JobSpec, PhysicsExecutor, Snapshot, StageEvent};
 
 /// What a case must end with.
@@ -188,11 +189,14 @@ impl JobSink for MemSink<'_> {
     fn wants_checkpoint(&self, _cycle: u64) -> bool {
         false
     }
-    fn sample(&mut self, key: &str, make: &mut dyn FnMut() -> Result<Vec<u8>, JobError>) -> Result<Vec<u8>, JobError> {
+    fn sample(&mut self, key: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
         if let Some(b) = self.ctx.samples.lock().unwrap().get(key) {
             return Ok(b.clone());
         }
-        let b = make()?;
+        self.remake_sample(key, "", make)
+    }
+    fn remake_sample(&mut self, key: &str, _why: &str, make: &mut MakeSample<'_>) -> Result<Vec<u8>, JobError> {
+        let b = make(self)?;
         self.ctx.samples.lock().unwrap().insert(key.to_string(), b.clone());
         Ok(b)
     }
