@@ -24,8 +24,8 @@ fn opt_int(r: &SqliteRow, c: &str) -> Value {
     r.try_get::<Option<i64>, _>(c).ok().flatten().map(Value::from).unwrap_or(Value::Null)
 }
 
-/// Restrict to a campaign's jobs, if given.
-fn scope(campaign: Option<&str>) -> &'static str {
+/// The SQL that limits a query on `jobs j` to one campaign's jobs (one `?` to bind), or nothing.
+pub(crate) fn scope(campaign: Option<&str>) -> &'static str {
     if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" }
 }
 

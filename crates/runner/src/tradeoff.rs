@@ -121,7 +121,7 @@ fn late(rows: &[(u32, Vec<Option<f64>>)], window: (f64, f64), f: impl Fn(&[Optio
 /// The finished jobs of `campaign` (all when None), with their results and costs; the late
 /// values over εt ∈ `window` (default [`LATE`]).
 pub async fn runs(pool: &SqlitePool, campaign: Option<&str>, logs: &Path, window: (f64, f64)) -> Result<Vec<Run>, StoreError> {
-    let scope = if campaign.is_some() { " AND j.id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)" } else { "" };
+    let scope = crate::query::scope(campaign);
     let sql = format!(
         "SELECT j.id, j.spec, j.cycle, s.phi_max_deg, s.phi_inf_deg, s.gamma_inf, s.e_inf, s.a_inf, s.a_n_inf,
                 s.a_t_inf, (SELECT MIN(start_cycle) FROM stages g WHERE g.job = j.id) AS start,
