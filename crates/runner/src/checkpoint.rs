@@ -19,8 +19,10 @@ const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// became-dynamic count and no steady-state window (the layout of the state changed). 4: the
 /// engine's stored pair forces are (Fn, Fs) (the world's layout changed). 5: the physics
 /// executor's state also covers sample preparation in two parts, its frictionless stages and
-/// its friction stages (a `Saved` enum, not the loading state).
-const VERSION: u32 = 5;
+/// its friction stages (a `Saved` enum, not the loading state). 6: the strain gauge keeps every
+/// disc's centre at its increment's start (arrivals on the boundary are counted from there), so
+/// a run checkpointed under 5 restarts rather than resume with the other strain measure.
+const VERSION: u32 = 6;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 

@@ -158,45 +158,68 @@ pub fn full_contact_stress(w: &World, b: &Boundary) -> Tensor {
 }
 
 /// Average strain (4.17), accumulated increment by increment from boundary displacements:
-/// for each increment, ε_ij += (1/V) Σ_sides ½(Δx_j^β + Δx_j^(β+1)) e_i^β S^β over the polygon
-/// as it was at the increment's start (the vertex set is frozen for the increment, so a change
-/// of boundary discs starts a new increment and never makes the strain jump).
+/// for each increment, ε_ij += (1/V) Σ_sides ½(Δx_j^β + Δx_j^(β+1)) e_i^β S^β over a polygon
+/// frozen for the increment, so a change of boundary discs starts a new increment and never
+/// makes the strain jump.
+///
+/// Which polygon: the boundary discs at the increment's start *and* those that became boundary
+/// discs during it, in counter-clockwise order about the start polygon's centroid. Counting
+/// only the discs that were boundary discs at the start (the plain reading of (4.17), and this
+/// gauge before 2026-12-15) is biased: the hull's vertices are the discs that fluctuated
+/// furthest out, so a vertex that dips inward is counted while the interior disc that rises to
+/// take its place is not, and the strain drifts compressive by the boundary's fluctuation at
+/// every change of the vertex set. Measured on 1000 discs sheared to εt = 30% (hull refreshed
+/// every 10 cycles): εn − ln(V/V0) = −0.01 at the thesis's rate, −0.04 to −0.08 at a quarter of
+/// it, −0.12 to −0.21 at an eighth, and in biaxial compression at a quarter −0.15 and −0.21,
+/// so a slow test reached its "εt = 30%" having been strained far less. Counting the arrivals
+/// from where they were makes the drift of dips and rises cancel; increments with an unchanged
+/// vertex set are computed exactly as before.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct StrainGauge {
     /// Accumulated strain ε_ij = ∂u_j/∂x_i.
     pub eps: Tensor,
-    /// The increment's vertex discs and their positions at its start.
+    /// The increment's boundary discs at its start, counter-clockwise.
     vertices: Vec<usize>,
+    /// Every disc's centre at the increment's start (a disc that joins the boundary during the
+    /// increment is counted from here).
     start: Vec<[f64; 2]>,
 }
 
 impl StrainGauge {
     /// Start measuring from the current boundary (strain zero).
     pub fn new(w: &World, b: &Boundary) -> Self {
+        Self::at(&centres(w), &b.vertices)
+    }
+
+    /// Start measuring from centres `pts` whose convex hull is `vertices` (counter-clockwise).
+    pub fn at(pts: &[[f64; 2]], vertices: &[usize]) -> Self {
         let mut g = StrainGauge::default();
-        g.begin(w, b);
+        g.begin(pts, vertices);
         g
     }
 
-    fn begin(&mut self, w: &World, b: &Boundary) {
-        self.vertices.clone_from(&b.vertices);
-        self.start = b.vertices.iter().map(|&k| [w.discs.kin[k].x, w.discs.kin[k].y]).collect();
+    fn begin(&mut self, pts: &[[f64; 2]], vertices: &[usize]) {
+        self.vertices.clear();
+        self.vertices.extend_from_slice(vertices);
+        self.start.clear();
+        self.start.extend_from_slice(pts);
     }
 
     /// Close the current increment at the current positions and start the next one from the
     /// (possibly changed) boundary `b`.
     pub fn accumulate(&mut self, w: &World, b: &Boundary) {
-        let n = self.vertices.len();
-        if n >= 3 {
-            let p = &self.start;
-            let (v, _) = crate::apparatus::boundary::polygon_area_centroid(p);
+        self.accumulate_at(&centres(w), &b.vertices);
+    }
+
+    /// [`StrainGauge::accumulate`] for centres `pts` whose convex hull is now `vertices`.
+    pub fn accumulate_at(&mut self, pts: &[[f64; 2]], vertices: &[usize]) {
+        if self.vertices.len() >= 3 && self.start.len() == pts.len() {
+            let curve = if vertices == self.vertices.as_slice() { self.vertices.clone() } else { self.curve_with(vertices) };
+            let p: Vec<[f64; 2]> = curve.iter().map(|&k| self.start[k]).collect();
+            let (v, _) = crate::apparatus::boundary::polygon_area_centroid(&p);
             if v > 0.0 {
-                let du: Vec<[f64; 2]> = self
-                    .vertices
-                    .iter()
-                    .zip(p)
-                    .map(|(&k, s)| [w.discs.kin[k].x - s[0], w.discs.kin[k].y - s[1]])
-                    .collect();
+                let n = curve.len();
+                let du: Vec<[f64; 2]> = curve.iter().zip(&p).map(|(&k, s)| [pts[k][0] - s[0], pts[k][1] - s[1]]).collect();
                 let mut inc = [[0.0; 2]; 2];
                 for s in 0..n {
                     let t = (s + 1) % n;
@@ -216,8 +239,28 @@ impl StrainGauge {
                 }
             }
         }
-        self.begin(w, b);
+        self.begin(pts, vertices);
     }
+
+    /// The increment's polygon when the boundary changed: the start's vertices and the
+    /// arrivals `now` brings, ordered by angle about the start polygon's centroid. The start
+    /// hull contains every start centre, so the arrivals lie inside or on it and the polygon
+    /// is star-shaped about that centroid: simple, counter-clockwise.
+    fn curve_with(&self, now: &[usize]) -> Vec<usize> {
+        let p: Vec<[f64; 2]> = self.vertices.iter().map(|&k| self.start[k]).collect();
+        let (_, c) = crate::apparatus::boundary::polygon_area_centroid(&p);
+        let mut was = self.vertices.clone();
+        was.sort_unstable();
+        let mut curve = self.vertices.clone();
+        curve.extend(now.iter().copied().filter(|k| was.binary_search(k).is_err()));
+        let angle = |k: usize| (self.start[k][1] - c[1]).atan2(self.start[k][0] - c[0]);
+        curve.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
+        curve
+    }
+}
+
+fn centres(w: &World) -> Vec<[f64; 2]> {
+    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
 }
 
 /// Counts and densities of an assembly or sub-assembly.
@@ -606,6 +649,82 @@ mod tests {
         assert!((p.gamma - 4.0 / 3.0).abs() < 1e-15 && (p.gamma_all - 1.0).abs() < 1e-15);
         let none = packing_of(&[], 4, 1.0, 2.0, 2.0);
         assert_eq!((none.gamma, none.gamma_all), (0.0, 0.0));
+    }
+
+    /// Centres X (uniform in a unit disc) moved to F(t)·X + σ·η, the jitter η fresh at every
+    /// increment: a boundary that fluctuates without drifting, as a sheared sample's does.
+    /// `plain` also returns the strain of the plain reading of (4.17) (only the discs that were
+    /// boundary discs at an increment's start), which the gauge replaced.
+    fn jittered_gauge(l: [[f64; 2]; 2], sigma: f64, increments: usize) -> (Tensor, Tensor, f64) {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut unit = move || {
+            seed = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = seed;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let mut x0 = Vec::new();
+        while x0.len() < 400 {
+            let p = [unit(), unit()];
+            if p[0].hypot(p[1]) < 1.0 {
+                x0.push(p);
+            }
+        }
+        let mut at = |t: f64| -> Vec<[f64; 2]> {
+            x0.iter()
+                .map(|x| {
+                    let f = |i: usize| x[i] + t * (l[i][0] * x[0] + l[i][1] * x[1]);
+                    [f(0) + sigma * unit(), f(1) + sigma * unit()]
+                })
+                .collect()
+        };
+        use crate::apparatus::boundary::{convex_hull, polygon_area_centroid};
+        let area = |pts: &[[f64; 2]], h: &[usize]| polygon_area_centroid(&h.iter().map(|&k| pts[k]).collect::<Vec<_>>()).0;
+        let pts = at(0.0);
+        let hull = convex_hull(&pts);
+        let a0 = area(&pts, &hull);
+        let mut gauge = StrainGauge::at(&pts, &hull);
+        let mut plain = StrainGauge::at(&pts, &hull);
+        let mut last = (pts, hull);
+        for k in 1..=increments {
+            let pts = at(k as f64 / increments as f64);
+            let hull = convex_hull(&pts);
+            gauge.accumulate_at(&pts, &hull);
+            // The plain reading: close the increment on the start's own vertex set.
+            plain.accumulate_at(&pts, &last.1.clone());
+            plain.begin(&pts, &hull);
+            last = (pts, hull);
+        }
+        let ln_v = (area(&last.0, &last.1) / a0).ln();
+        (gauge.eps, plain.eps, ln_v)
+    }
+
+    #[test]
+    fn a_fluctuating_boundary_does_not_make_the_strain_drift() {
+        // No deformation at all, 4000 hull changes: the plain reading of (4.17) drifts
+        // compressive (each vertex that dips in is counted, the disc that rises to replace it
+        // is not); the gauge stays at the noise of one increment.
+        let (eps, plain, ln_v) = jittered_gauge([[0.0; 2]; 2], 2e-3, 4000);
+        let (en, en_plain) = (eps[0][0] + eps[1][1], plain[0][0] + plain[1][1]);
+        eprintln!("still: gauge εn {en:.2e}, plain {en_plain:.2e}, ln(V/V0) {ln_v:.2e}");
+        assert!(en_plain < -0.05, "the jitter makes the plain reading drift: {en_plain}");
+        assert!((en - ln_v).abs() < 0.005, "gauge εn {en} against ln(V/V0) {ln_v}");
+        let (et, et_plain) = (strain_invariants(&eps).eps_t, strain_invariants(&plain).eps_t);
+        assert!(et < 0.005, "no deviatoric strain either: {et} (plain {et_plain})");
+    }
+
+    #[test]
+    fn under_a_fluctuating_boundary_the_gauge_measures_the_imposed_strain() {
+        // Compression along x2, extension along x1 and shear, 10% in all, reached in 4000
+        // jittered increments: (4.17) gives ε_ij = L_ji.
+        let l = [[0.04, 0.03], [0.03, -0.06]];
+        let (eps, plain, ln_v) = jittered_gauge(l, 2e-3, 4000);
+        let want = [[l[0][0], l[1][0]], [l[0][1], l[1][1]]];
+        let err = |e: &Tensor| (0..4).map(|n| (e[n / 2][n % 2] - want[n / 2][n % 2]).powi(2)).sum::<f64>().sqrt();
+        eprintln!("sheared: gauge {eps:?} (error {:.2e}), plain {plain:?} (error {:.2e}), ln(V/V0) {ln_v:.3e}", err(&eps), err(&plain));
+        assert!(err(&eps) < 0.006, "gauge {eps:?} against {want:?}");
+        assert!(err(&plain) > 0.03, "the plain reading is off: {plain:?}");
     }
 
     #[test]
