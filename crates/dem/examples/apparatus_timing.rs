@@ -44,7 +44,7 @@ fn main() {
     let dt = s.world.params().dt;
     let l = Loading {
         gain: suggested_gain(-2.0e6, kn_r, dt),
-        integral_cycles: 1000,
+        integral_cycles: 1000, track_cycles: 0,
         // DISCO_PRESCRIBED=1: boundary velocities imposed outright instead of DISC's response.
         motion: if std::env::var_os("DISCO_PRESCRIBED").is_some() { BoundaryMotion::Prescribed } else { BoundaryMotion::Responsive },
         extract_every: 10_000,

@@ -76,7 +76,7 @@ fn main() {
     let cyc = |c: f64| (c * soft / dt).round() as u64;
     let stage = Stage {
         name: "shear".into(),
-        control: Control { rate: r, servos, gain, integral_cycles: cyc(1000.0), motion: BoundaryMotion::Responsive, affine: false },
+        control: Control { rate: r, servos, gain, integral_cycles: cyc(1000.0), track_cycles: 0, motion: BoundaryMotion::Responsive, affine: false },
         until: vec![EndCondition::DeviatoricStrain(to)],
         max_cycles: u64::MAX / 2,
         extract_every: cyc(every),

@@ -95,6 +95,7 @@ fn loading(w: &World, extract_every: u64) -> Loading {
     Loading {
         gain: suggested_gain(SIGMA_N, 3.75e10, w.params().dt),
         integral_cycles: 1000,
+        track_cycles: 0,
         motion: BoundaryMotion::Responsive,
         extract_every,
         max_cycles: 200_000,
@@ -218,6 +219,42 @@ fn hull_update_is_cheap_next_to_a_cycle() {
     assert!(hull / 10.0 < 0.5 * cycle, "hull update {hull:.3e}s vs cycle {cycle:.3e}s");
 }
 
+/// Pure shear of the shared sample for the cycles that the prescribed rate needs for
+/// εt = 1.5%, at a quarter of the thesis's rate; the measured εt at the end and the largest
+/// ratio of the applied to the prescribed shear rate.
+fn shear_for_1_5_percent_of_prescribed_strain(track_cycles: u64) -> (f64, f64) {
+    let s = shared().clone();
+    let mut l = loading(&s.world, 0);
+    l.track_cycles = track_cycles;
+    let rate = 0.25 * 5e-7 / s.world.params().dt;
+    let n = (0.015 / (rate * s.world.params().dt)).round() as u64;
+    let mut st = pure_shear(SIGMA_N, rate, 1.0, &l);
+    st.until = vec![EndCondition::Cycles(n)];
+    st.max_cycles = n;
+    let mut run = TestRun::new(s.world, s.apparatus, vec![st], vec![]).unwrap();
+    let mut most: f64 = 0.0;
+    while !matches!(run.advance(1000).unwrap(), Event::Finished(_)) {
+        most = most.max(run.apparatus.rate[0][1] / (0.5 * rate));
+    }
+    run.measure_now();
+    let e = run.apparatus.gauge.eps;
+    (strain_invariants(&e).eps_t, most)
+}
+
+#[test]
+fn strain_tracking_strains_the_sample_at_the_prescribed_rate() {
+    // DISC's open loop: the responsive boundary discs yield to their contact forces every
+    // cycle, and the sample falls behind the prescribed strain. Tracking drives the boundary
+    // until the measured strain follows it.
+    let (open, open_most) = shear_for_1_5_percent_of_prescribed_strain(0);
+    let (tracked, most) = shear_for_1_5_percent_of_prescribed_strain(2000);
+    eprintln!("prescribed εt 0.015: open loop {open:.5} (rate ×{open_most:.2}), tracked {tracked:.5} (applied rate up to ×{most:.2})");
+    assert!(open < 0.9 * 0.015, "the open loop lags: {open}");
+    assert!((open_most - 1.0).abs() < 1e-12, "the open loop applies the prescribed rate");
+    assert!((tracked - 0.015).abs() < 0.03 * 0.015, "tracked εt {tracked} against 0.015");
+    assert!(most > 1.05 && most <= 1.0 + disco_dem::apparatus::control::MAX_TRACKING + 1e-9, "{most}");
+}
+
 #[test]
 fn mode_1_strain_from_boundary_displacements_equals_the_imposed_homogeneous_strain() {
     let s = shared().clone();
@@ -225,7 +262,7 @@ fn mode_1_strain_from_boundary_displacements_equals_the_imposed_homogeneous_stra
     let cycles = 5000u64;
     // v_i = L_ij x_j: compression along x1, extension along x2, shear and a rigid rotation.
     let l = [[-2.0e-6 / dt, 0.3e-6 / dt], [0.7e-6 / dt, 1.0e-6 / dt]];
-    let control = Control { rate: l, servos: vec![], gain: 0.0, integral_cycles: 0, motion: BoundaryMotion::Prescribed, affine: false };
+    let control = Control { rate: l, servos: vec![], gain: 0.0, integral_cycles: 0, track_cycles: 0, motion: BoundaryMotion::Prescribed, affine: false };
     let stage = Stage {
         name: "mode 1".into(),
         control,
@@ -286,7 +323,7 @@ fn the_servo_holds_sigma_n_within_one_percent_through_pure_shear_at_theta_pi_ove
 fn relaxed(world: World, apparatus: control::Apparatus) -> (Measurement, TestRun) {
     let stage = Stage {
         name: "relax".into(),
-        control: Control { rate: [[0.0; 2]; 2], servos: vec![], gain: 0.0, integral_cycles: 0, motion: BoundaryMotion::Responsive, affine: false },
+        control: Control { rate: [[0.0; 2]; 2], servos: vec![], gain: 0.0, integral_cycles: 0, track_cycles: 0, motion: BoundaryMotion::Responsive, affine: false },
         until: vec![EndCondition::Cycles(1)],
         max_cycles: 1,
         extract_every: 0,

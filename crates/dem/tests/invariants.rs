@@ -305,7 +305,7 @@ proptest! {
             rate: [[0.0, rate / dt], [rate / dt, 0.0]],
             servos,
             gain: suggested_gain(target, 3.75e10, dt),
-            integral_cycles: 100,
+            integral_cycles: 100, track_cycles: 0,
             motion: BoundaryMotion::Responsive,
             affine: false,
         };

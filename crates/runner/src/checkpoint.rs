@@ -22,7 +22,8 @@ const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// its friction stages (a `Saved` enum, not the loading state). 6: the strain gauge keeps every
 /// disc's centre at its increment's start (arrivals on the boundary are counted from there), so
 /// a run checkpointed under 5 restarts rather than resume with the other strain measure.
-const VERSION: u32 = 6;
+/// 7: the active control holds strain tracking's correction (`track_cycles`).
+const VERSION: u32 = 7;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 

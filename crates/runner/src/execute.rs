@@ -347,6 +347,7 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
             servos,
             gain,
             integral_cycles: cycles(SERVO_INTEGRAL_CYCLES),
+            track_cycles: if num.track_cycles == 0 { 0 } else { cycles(num.track_cycles) },
             // DISC's mode: boundary discs get ε̇(x − x_c), then respond to their own forces.
             // Measured (campaigns/pure-shear.toml, 1000 discs, to εt = 10%): sin φ peaks at
             // 0.45 (εt 3.3%) and falls to 0.39, σn within 0.7%, θσ at 0.77–0.79. Prescribed

@@ -29,7 +29,29 @@ pub struct Numerics {
     pub rate_factor: f64,
     /// Multiplier on the servo gain (the suggested gain, or the campaign's).
     pub servo_gain: f64,
+    /// Strain tracking time in the campaign's cycles (scaled as every cycle count is; 0: off,
+    /// DISC's open-loop boundary): the boundary is driven so that the sample's measured strain
+    /// follows the prescribed rate (`disco_dem::apparatus::control::Control::track_cycles`).
+    /// Left out of the spec when 0, so the ids of jobs without it are unchanged.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub track_cycles: u64,
 }
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
+/// The presets' strain tracking time (campaign cycles; 2000 cycles of the thesis's pure-shear
+/// rate are εt = 0.2%). Measured (1000 discs, sample 1, to εt = 10%, docs/numerics.md): open
+/// loop, the sample strained at 63% of the prescribed rate in pure shear and 11% in biaxial
+/// compression at `standard`'s step (42% at `reference`'s), and the two presets disagreed
+/// (compression: max sin φ 0.341 against 0.399); tracked, both strain at the prescribed rate
+/// and agree (0.416 against 0.418), in 9× fewer cycles for standard's compression.
+pub const PRESET_TRACK_CYCLES: u64 = 2000;
+
+/// Shortest strain tracking time, in the campaign's cycles: 10 control updates (the
+/// correction is recomputed every 10 cycles from the measured strain).
+pub const MIN_TRACK_CYCLES: u64 = 100;
 
 /// Time-step fraction the campaign's per-cycle rates and cycle counts refer to.
 pub const FRAC_RATES: f64 = 0.2;
@@ -43,7 +65,14 @@ impl Numerics {
     /// |Δγ| ≤ 0.15, |Δe| ≤ 0.015) that keeps Δt = 0.2 (at 0.3, 1.4× cheaper, the responsive
     /// boundary's response grows by 1.5 and slow small samples leave its range).
     pub fn preset(f: Fidelity) -> Numerics {
-        let n = |damping, alpha, dt_fraction, rate_factor| Numerics { damping, alpha, dt_fraction, rate_factor, servo_gain: 1.0 };
+        let n = |damping, alpha, dt_fraction, rate_factor| Numerics {
+            damping,
+            alpha,
+            dt_fraction,
+            rate_factor,
+            servo_gain: 1.0,
+            track_cycles: PRESET_TRACK_CYCLES,
+        };
         match f {
             Fidelity::Draft => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
             Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 0.25),
@@ -73,6 +102,13 @@ impl Numerics {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} = {v}: must be a finite number > 0"));
             }
+        }
+        if self.track_cycles != 0 && self.track_cycles < MIN_TRACK_CYCLES {
+            return Err(format!(
+                "track_cycles = {}: 0 (off) or at least {MIN_TRACK_CYCLES}: the correction is recomputed every 10 cycles from the \
+                 measured strain, and a shorter tracking time would chase its noise",
+                self.track_cycles
+            ));
         }
         Ok(())
     }

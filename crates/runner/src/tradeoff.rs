@@ -86,6 +86,9 @@ pub fn variant_of(s: &JobSpec) -> (String, bool) {
                     d.push(format!("{k}={v}"));
                 }
             }
+            if n.track_cycles != st.track_cycles {
+                d.push(format!("track_cycles={}", n.track_cycles));
+            }
             d.join(",")
         }
     };

@@ -68,6 +68,18 @@ pub struct Control {
     /// the stage helpers add integral action: ε̇ = g (e + (1/T) Σ e Δn), clipped to ±g.
     #[serde(default)]
     pub integral_cycles: u64,
+    /// Strain tracking time T in cycles (0: off, DISC's open loop). DISC's responsive boundary
+    /// discs yield to their own contact forces by F Δt²/m every cycle, so the sample strains
+    /// more slowly than the prescribed rate by an amount that depends on Δt, the rate and the
+    /// load path (measured with the corrected strain gauge, 1000 discs to εt = 10% at a quarter
+    /// of the thesis's rate, Δt = 0.2: 63% of the prescribed rate in pure shear, 25% in
+    /// biaxial compression). With tracking, every prescribed entry of ε̇ gets the correction
+    /// (ε̇^b t − ε)/T, where ε is the strain (4.17) measured since the stage began, clipped
+    /// to ±[`MAX_TRACKING`] × |ε̇^b|: the sample's measured strain follows the prescribed path
+    /// with a lag of about (absorbed rate) × T, and "strain rate" means the rate the sample
+    /// is strained at. Servo-controlled entries are not tracked.
+    #[serde(default)]
+    pub track_cycles: u64,
     pub motion: BoundaryMotion,
     /// Interior discs follow the applied strain rate too (homothetic compaction): each cycle
     /// they move by ε̇(x − x_c)Δt on top of their dynamics. Not DISC's apparatus, where only
@@ -120,14 +132,22 @@ pub struct ActiveControl {
     pub starts: Vec<f64>,
     /// Integral of each servo's relative error over cycles (integral action).
     pub integral: Vec<f64>,
+    /// Strain tracking's correction to the prescribed rate (1/time), per entry.
+    #[serde(default)]
+    pub lag: Tensor,
 }
+
+/// Largest strain-tracking correction, as a multiple of the prescribed rate: the boundary is
+/// driven at most 1 + 4 = 5 × the prescribed rate (a boundary that absorbs more than 80% of
+/// the imposed motion is past the responsive boundary's range, `stability::MAX_BOUNDARY_RESPONSE`).
+pub const MAX_TRACKING: f64 = 4.0;
 
 impl ActiveControl {
     /// Begin `control` now, taking unspecified ramp starts from the measured stress.
     pub fn begin(control: Control, cycle: u64, stress: &Tensor) -> Self {
         let starts = control.servos.iter().map(|s| s.start.unwrap_or_else(|| s.component.of(stress))).collect();
         let integral = vec![0.0; control.servos.len()];
-        ActiveControl { control, start_cycle: cycle, starts, integral }
+        ActiveControl { control, start_cycle: cycle, starts, integral, lag: [[0.0; 2]; 2] }
     }
 
     /// Current target of servo `k`.
@@ -195,6 +215,25 @@ impl ActiveControl {
         }
     }
 
+    /// Strain tracking ([`Control::track_cycles`]): update the correction from `strain`, the
+    /// strain ε_ij = ∂u_j/∂x_i measured since the stage began, `cycles` cycles of step `dt`
+    /// into it. The target of rate entry L_ij is ε_ji = L_ij t.
+    pub fn track(&mut self, strain: &Tensor, cycles: u64, dt: f64) {
+        let t = self.control.track_cycles as f64;
+        if t <= 0.0 || dt <= 0.0 {
+            return;
+        }
+        for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let p = self.control.rate[i][j];
+            self.lag[i][j] = if p == 0.0 {
+                0.0
+            } else {
+                let behind = p * cycles as f64 - strain[j][i] / dt;
+                (behind / t).clamp(-MAX_TRACKING * p.abs(), MAX_TRACKING * p.abs())
+            };
+        }
+    }
+
     /// The applied strain rate for the measured stress.
     pub fn rate(&self, stress: &Tensor, cycle: u64) -> Tensor {
         let c = &self.control;
@@ -208,7 +247,8 @@ impl ActiveControl {
         let mut l = c.rate;
         for i in 0..2 {
             for j in 0..2 {
-                let (p, s) = (c.rate[i][j], servo[i][j]);
+                l[i][j] += self.lag[i][j];
+                let (p, s) = (l[i][j], servo[i][j]);
                 // A servo never swamps an opposing prescribed rate: drop it then.
                 if !(p != 0.0 && s * p < 0.0 && s.abs() > p.abs()) {
                     l[i][j] += s;
@@ -313,5 +353,50 @@ impl Apparatus {
             w.deform_affine(l.map(|r| r.map(|x| x * dt)), c);
         }
         w.step()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shear(track_cycles: u64) -> ActiveControl {
+        // L12 = 1e-3/time prescribed (v1 = L12 x2), nothing else.
+        let control = Control {
+            rate: [[0.0, 1e-3], [0.0, 0.0]],
+            servos: vec![],
+            gain: 1.0,
+            integral_cycles: 0,
+            track_cycles,
+            motion: BoundaryMotion::Responsive,
+            affine: false,
+        };
+        ActiveControl::begin(control, 0, &[[0.0; 2]; 2])
+    }
+
+    #[test]
+    fn tracking_drives_a_lagging_entry_harder_clips_and_leaves_the_others() {
+        let dt = 0.01;
+        // 1000 cycles in: the target of L12 is ε21 = ∂u1/∂x2 = 1e-3 · 10 = 1e-2.
+        let mut a = shear(2000);
+        a.track(&[[0.0, 0.0], [0.006, 0.0]], 1000, dt);
+        // Behind by 4e-3 of strain: the correction is 4e-3/(2000 Δt) = 2e-4 per time.
+        assert!((a.lag[0][1] - 2e-4).abs() < 1e-15, "{:?}", a.lag);
+        // Far behind (strained the wrong way): clipped to MAX_TRACKING × the prescribed rate.
+        a.track(&[[0.0, 0.0], [-0.08, 0.0]], 1000, dt);
+        assert_eq!(a.lag[0][1], MAX_TRACKING * 1e-3);
+        a.track(&[[0.0, 0.0], [0.00999, 0.0]], 1000, dt);
+        assert!((a.lag[0][1] - 1e-5 / dt / 2000.0).abs() < 1e-15, "{:?}", a.lag);
+        assert_eq!([a.lag[0][0], a.lag[1][0], a.lag[1][1]], [0.0; 3], "entries without a prescribed rate are not tracked");
+        let r = a.rate(&[[0.0; 2]; 2], 1000);
+        assert!((r[0][1] - (1e-3 + a.lag[0][1])).abs() < 1e-18);
+        // Ahead of the target: the boundary slows.
+        a.track(&[[0.0, 0.0], [0.011, 0.0]], 1000, dt);
+        assert!(a.lag[0][1] < 0.0);
+        // Off: no correction whatever the strain.
+        let mut off = shear(0);
+        off.track(&[[0.0, 0.0], [0.0, 0.0]], 1000, dt);
+        assert_eq!(off.lag, [[0.0; 2]; 2]);
+        assert_eq!(off.rate(&[[0.0; 2]; 2], 1000), [[0.0, 1e-3], [0.0, 0.0]]);
     }
 }

@@ -283,6 +283,9 @@ impl TestRun {
             let active = self.active.as_mut().expect("stage begun");
             let stress = self.apparatus.stress;
             active.integrate(&stress, sc, every);
+            let e = self.apparatus.gauge.eps;
+            let strain = [0, 1].map(|i| [0, 1].map(|j| e[i][j] - self.stage_strain0[i][j]));
+            active.track(&strain, sc, self.world.params.dt);
             self.apparatus.rate = active.rate(&stress, sc);
             if !active.control.servos.is_empty() && active.ramps_done(sc) {
                 let span = (2 * active.control.integral_cycles).max(20 * every);

@@ -117,7 +117,7 @@ pub fn feature_scenes(s: &Sample, extract_every: u64) -> Result<Vec<FeatureScene
                 rate: [[0.0; 2]; 2],
                 servos,
                 gain: suggested_gain(sn, kn_r, dt),
-                integral_cycles: 1000,
+                integral_cycles: 1000, track_cycles: 0,
                 motion: BoundaryMotion::Responsive,
                 affine: false,
             },

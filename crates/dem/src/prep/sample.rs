@@ -438,14 +438,14 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
     vec![
         stage(
             "compaction mode 1 (μ = 0)",
-            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: cycles(1000), motion, affine: true },
+            Control { rate: [[approach, 0.0], [0.0, approach]], servos: vec![], gain, integral_cycles: cycles(1000), track_cycles: 0, motion, affine: true },
             vec![EndCondition::MeanStressMagnitude(0.3 * sn)],
             0.0,
         ),
         stage(
             "hydrostatic servo (μ = 0)",
             // Frictionless compaction tolerates a 3× faster servo (measured: no overshoot).
-            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: cycles(1000), motion, affine: true },
+            Control { rate: [[0.0; 2]; 2], servos: vec![Servo::hold(Component::Mean, sn)], gain: 3.0 * gain, integral_cycles: cycles(1000), track_cycles: 0, motion, affine: true },
             vec![EndCondition::Compacted { tol: 0.01, window: 3, void_tol: 1e-3 }],
             0.0,
         ),
@@ -459,7 +459,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
                     Servo::hold(Component::S12, 0.0),
                 ],
                 gain,
-                integral_cycles: cycles(1000),
+                integral_cycles: cycles(1000), track_cycles: 0,
                 motion,
                 affine: false,
             },
@@ -470,7 +470,7 @@ pub fn compaction_stages(spec: &SampleSpec, dt: f64) -> Vec<Stage> {
             relax: Some(Relax { damping_factor: 10.0, tol: 5e-3, max_cycles: cycles(50_000) }),
             ..stage(
                 "relaxation (boundary frozen)",
-                Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, motion, affine: false },
+                Control { rate: [[0.0; 2]; 2], servos: vec![], gain, integral_cycles: 0, track_cycles: 0, motion, affine: false },
                 vec![EndCondition::Cycles(1)],
                 spec.mu,
             )

@@ -30,6 +30,8 @@ pub struct Loading {
     pub gain: f64,
     /// Servo integral time in cycles (see [`Control::integral_cycles`]).
     pub integral_cycles: u64,
+    /// Strain tracking time in cycles (see [`Control::track_cycles`]; 0: off).
+    pub track_cycles: u64,
     pub motion: BoundaryMotion,
     pub extract_every: u64,
     pub max_cycles: u64,
@@ -43,7 +45,7 @@ pub struct Loading {
 impl Loading {
     /// The boundary control of a stage: strain rate `rate` and `servos` with these settings.
     pub fn control(&self, rate: Tensor, servos: Vec<Servo>) -> Control {
-        Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, motion: self.motion, affine: false }
+        Control { rate, servos, gain: self.gain, integral_cycles: self.integral_cycles, track_cycles: self.track_cycles, motion: self.motion, affine: false }
     }
 }
 

@@ -141,9 +141,10 @@ pub(super) fn build_job(
         dt_fraction: num("dt_fraction").unwrap_or(preset.dt_fraction),
         rate_factor: num("rate_factor").unwrap_or(preset.rate_factor),
         servo_gain: num("servo_gain").unwrap_or(preset.servo_gain),
+        track_cycles: int("track_cycles").unwrap_or(preset.track_cycles),
     };
     numerics.validate().map_err(|m| {
-        let key = ["alpha", "dt_fraction", "servo_gain", "rate_factor"].into_iter().find(|k| m.starts_with(k));
+        let key = ["alpha", "dt_fraction", "servo_gain", "rate_factor", "track_cycles"].into_iter().find(|k| m.starts_with(k));
         ctx.err(Some(key.map_or_else(|| row_span.clone(), span_of)), m)
     })?;
     let d = SteadyRule::default();

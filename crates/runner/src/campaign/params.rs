@@ -86,6 +86,7 @@ pub(super) const PARAMS: &[(&str, Kind)] = &[
     ("dt_fraction", Kind::Num(Rule::Positive)),
     ("rate_factor", Kind::Num(Rule::Positive)),
     ("servo_gain", Kind::Num(Rule::Positive)),
+    ("track_cycles", Kind::Int { positive: false }),
     ("steady_min_eps_t", Kind::Num(Rule::NonNegative)),
     ("steady_min_span", Kind::Num(Rule::Positive)),
     ("steady_min_extracts", Kind::Int { positive: true }),
@@ -123,6 +124,7 @@ pub(super) const NUMERICS_KEYS: &[(&str, &str)] = &[
     ("dt_fraction", "dt_fraction"),
     ("rate_factor", "rate_factor"),
     ("servo_gain", "servo_gain"),
+    ("track_cycles", "track_cycles"),
 ];
 /// `[steady]`: the steady-state rule's settings ([`crate::summary::SteadyRule`]).
 pub(super) const STEADY_KEYS: &[(&str, &str)] = &[

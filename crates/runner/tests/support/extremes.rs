@@ -446,7 +446,7 @@ fn shear_scene(ctx: &Ctx, n: usize, to: f64, damping: f64, setup: impl Fn(&mut W
             rate: [[0.0, rate], [rate, 0.0]],
             servos: vec![Servo::hold(Component::S11, sigma_n), Servo::hold(Component::S22, sigma_n)],
             gain: suggested_gain(sigma_n, 3.75e10, dt),
-            integral_cycles: (1000.0 * dt_standard / dt).round() as u64,
+            integral_cycles: (1000.0 * dt_standard / dt).round() as u64, track_cycles: 0,
             motion: BoundaryMotion::Responsive,
             affine: false,
         },
