@@ -359,7 +359,10 @@ pub fn confining_stress(sigma_n: f64, kn_r: f64, density: f64) -> Checked {
 /// The same mechanism makes φ_max depend on the rate below this limit — at 400 discs,
 /// ε̇12 = 2e-6, 5e-7, 2.5e-7, 1.25e-7 per cycle gave φ_max(εt ≤ 3%) = 31.4°, 27.9°, 24.8°,
 /// 21.4° (q = 0.2–3.4): there is no quasi-static plateau in that range. Not a refusal: a
-/// result to report with its rate.
+/// result to report with its rate. (Those runs were open loop and read with the strain gauge
+/// that drifted compressive; with strain tracking, `Control::track_cycles`, the sample is
+/// strained at the prescribed rate whatever the boundary absorbs, up to 5 × the rate, and this
+/// limit is conservative. docs/numerics.md has the measurements.)
 pub const MAX_BOUNDARY_RESPONSE: f64 = 4.0;
 
 /// The boundary response of a loading stage (see [`MAX_BOUNDARY_RESPONSE`]): σn on discs of
