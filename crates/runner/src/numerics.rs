@@ -58,12 +58,13 @@ pub const FRAC_RATES: f64 = 0.2;
 
 impl Numerics {
     /// The settings of a preset. Chosen from the convergence study (`scripts/tradeoff.sh`,
-    /// `docs/numerics.md`): `reference` is the most careful setting run on 5 samples (no global
-    /// damping, Δt = 0.1, a quarter of the campaign's rates); `standard` the cheapest setting
-    /// whose φ and γ were within the seed scatter of `reference` (the rate matters, Δt and
-    /// α ≤ 0.003 do not); `draft` the cheapest within the draft budget (|Δφ| ≤ 2°,
-    /// |Δγ| ≤ 0.15, |Δe| ≤ 0.015) that keeps Δt = 0.2 (at 0.3, 1.4× cheaper, the responsive
-    /// boundary's response grows by 1.5 and slow small samples leave its range).
+    /// `docs/numerics.md`; the second study, with the corrected strain gauge and strain
+    /// tracking, which every preset uses): `reference` is the most careful setting run on 5
+    /// samples (no global damping, Δt = 0.1, a quarter of the campaign's rates); `standard` the
+    /// cheapest setting whose φ and γ were within the seed scatter of `reference` on both load
+    /// paths (α = 0.003 or 0 make no difference there); `draft` the cheapest within the draft
+    /// budget (|Δφ| ≤ 2°, |Δγ| ≤ 0.15, |Δe| ≤ 0.015): the thesis's rate without global damping
+    /// (with α = 0.003 biaxial compression was +2.2 ± 0.8° off).
     pub fn preset(f: Fidelity) -> Numerics {
         let n = |damping, alpha, dt_fraction, rate_factor| Numerics {
             damping,
@@ -74,7 +75,7 @@ impl Numerics {
             track_cycles: PRESET_TRACK_CYCLES,
         };
         match f {
-            Fidelity::Draft => n(DampingForm::Absolute, 0.003, FRAC_RATES, 1.0),
+            Fidelity::Draft => n(DampingForm::Absolute, 0.0, FRAC_RATES, 1.0),
             Fidelity::Standard => n(DampingForm::Absolute, 0.003, FRAC_RATES, 0.25),
             Fidelity::Reference => n(DampingForm::Absolute, 0.0, 0.1, 0.25),
         }
@@ -136,16 +137,17 @@ impl ErrorBand {
     }
 }
 
-/// Measured (2026-12-15, `disco tradeoff` on the study's database, docs/numerics.md), over
-/// εt = 20–30%, the larger of pure shear and biaxial compression at μ = 0.5: draft against
-/// reference Δφ = +0.99 ± 0.32° (shear, 5 samples) and +1.59 ± 0.84° (compression, 2),
-/// Δγ = −0.109 ± 0.002 and −0.102 ± 0.003; standard Δφ = −0.17 ± 0.94° (3) and −2.11 ± 1.74°
-/// (2), Δγ = −0.010 ± 0.010 and +0.047 ± 0.001; reference against half its rate (shear only)
-/// Δφ = +1.42 ± 0.75°, Δγ = −0.025 ± 0.005 (2 samples: the reference is not converged in the
-/// rate, and its band adds to the others' for their distance from the slowest run).
-const DRAFT_BAND: (f64, f64) = (3.3, 0.12);
-const STANDARD_BAND: (f64, f64) = (5.6, 0.05);
-const REFERENCE_BAND: (f64, f64) = (3.0, 0.04);
+/// Measured (2026-12-15, second study, `disco tradeoff` on its database, docs/numerics.md),
+/// over εt = 20–30%, 1000 discs, μ = 0.5, 5 samples, the larger of pure shear and biaxial
+/// compression: draft against reference Δφ = −0.59 ± 0.41° (shear) and +0.48 ± 0.43°
+/// (compression), Δγ = −0.082 ± 0.004 and −0.117 ± 0.005; standard Δφ = −0.98 ± 0.18° and
+/// +0.34 ± 0.49°, Δγ = +0.005 ± 0.006 and −0.000 ± 0.003; reference against half its rate
+/// (3 samples) Δφ = +0.55 ± 1.11° and +0.30 ± 0.38°, Δγ = −0.039 ± 0.005 and −0.037 ± 0.010
+/// (the reference's γ is not converged in the rate; its band adds to the others' for their
+/// distance from the slowest run).
+const DRAFT_BAND: (f64, f64) = (1.5, 0.13);
+const STANDARD_BAND: (f64, f64) = (1.4, 0.02);
+const REFERENCE_BAND: (f64, f64) = (2.8, 0.06);
 
 /// Inertial number of a deviatoric strain rate `eps_t_rate` (1/time) for discs of mean
 /// diameter `d_mean` and density `rho` at mean stress `sigma_n`: I = ε̇t d̄ √(ρ/|σn|).

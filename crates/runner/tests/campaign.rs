@@ -134,8 +134,9 @@ fn matrix_4x2x2_plus_3_rows_is_19_jobs_with_stable_ids() {
 
 /// Re-pinned when the study re-chose the presets (issue 9): a job's resolved numerical knobs
 /// are part of its spec, and this draft campaign's knobs changed with the draft preset (and
-/// again when every preset took strain tracking, `track_cycles`).
-const PINNED: &[(&str, &str)] = &[("1003", "746c4a720f06"), ("1011", "154da07a65ff")];
+/// again when every preset took strain tracking, `track_cycles`, and when the second study
+/// took draft's global damping off).
+const PINNED: &[(&str, &str)] = &[("1003", "f9bbd87d3600"), ("1011", "58f58274df1e")];
 
 fn one_job(extra_job: &str) -> Campaign {
     parse(&format!("{BASE}\n[[job]]\nload_path = \"pure-shear\"\n{extra_job}\n")).unwrap()
