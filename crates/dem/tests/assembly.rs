@@ -166,3 +166,36 @@ fn affine_compaction_moves_free_discs_exactly_and_the_contacts_stay_complete() {
     assert!(brute.len() > 1000, "the lattice closed: {} overlaps", brute.len());
     assert_eq!(known, brute);
 }
+
+/// The overlap scan reports the first pair in pair order whose overlap ratio exceeds the
+/// limit — exactly at the limit is not beyond it — on one thread and on several, with the
+/// limit set to one pair's own ratio (the scan's cheap pre-test must not drop the pairs just
+/// above it).
+#[test]
+fn the_overlap_scan_reports_the_first_pair_beyond_the_limit_on_any_thread_count() {
+    let mut w = disco_dem::prep::bench::dense_sample(20_000, 4).expect("sample");
+    w.prepare();
+    let kin = &w.discs().kin;
+    let ratio = |c: &Contact| (kin[c.i].r + kin[c.j].r - c.dist) / kin[c.i].r.min(kin[c.j].r);
+    let contacts: Vec<Contact> = w.contacts().collect();
+    let mut ratios: Vec<f64> = contacts.iter().map(ratio).collect();
+    ratios.sort_by(f64::total_cmp);
+    for limit in [ratios[ratios.len() - 1], ratios[ratios.len() - 2], ratios[ratios.len() * 99 / 100], ratios[ratios.len() / 2]] {
+        let first = contacts.iter().find(|c| ratio(c) > limit).map(|c| (c.i, c.j));
+        for (threads, parallel) in [(1, Parallel::Never), (2, Parallel::Always), (3, Parallel::Always)] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut v = w.clone();
+            v.set_parallel(parallel);
+            v.set_health(HealthLimits { max_overlap: limit, ..HealthLimits::default() });
+            let got = pool.install(|| v.check_overlaps());
+            match (got, first) {
+                (Ok(()), None) => {}
+                (Err(DemError::Overlap { i, j, ratio: r, .. }), Some(f)) => {
+                    assert_eq!((i, j), f, "limit {limit}, {threads} threads");
+                    assert!(r > limit);
+                }
+                (got, first) => panic!("limit {limit}, {threads} threads: {got:?}, expected the pair {first:?}"),
+            }
+        }
+    }
+}

@@ -24,6 +24,9 @@
 //!   are done, the deferred blocks are finished in parallel. The sums are the same as with
 //!   one thread, bit for bit.
 
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
 use rayon::prelude::*;
 
 use crate::engine::contact::{LawParams, PairForce, PairLaw, forces};
@@ -92,40 +95,140 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
         }
         return (sum, max);
     }
-    let run_start = |t: usize| t * blocks / tasks;
     let src = &pairs.block_src;
-    let parts: Vec<Vec<(usize, (f64, f64))>> = (0..tasks)
-        .into_par_iter()
-        .map(|t| {
-            let (first, end) = (run_start(t), run_start(t + 1));
-            let mut done = Vec::with_capacity(end - first);
-            for (b, &src) in src.iter().enumerate().take(end).skip(first) {
-                // SAFETY: block b belongs to this run alone. Its pairs read discs of blocks
-                // ≥ b: those of this run are not finished yet (runs go in order), and those of
-                // later runs have b as a source, so their finish is deferred.
-                unsafe { s.forces::<DAMP, FRIC, PERIODIC>(b) };
-                if src as usize >= first {
-                    // SAFETY: every source of b lies in this run, at or before b: done.
-                    done.push((b, unsafe { s.finish::<GRAV>(b) }));
-                }
+    let cost = block_costs(&pairs.start, n, blocks);
+    let sched = Schedule::new(blocks);
+    let keep = |b: usize, (ps, pm): (f64, f64)| {
+        sched.part[b][0].store(ps.to_bits(), Ordering::Relaxed);
+        sched.part[b][1].store(pm.to_bits(), Ordering::Relaxed);
+    };
+    // Deferred blocks, finished by whoever finds them ready after its own run (module docs).
+    let finish_ready = || {
+        for b in 0..blocks {
+            if sched.deferred[b].load(Ordering::SeqCst) && sched.ready(b, src[b] as usize) && !sched.claimed[b].swap(true, Ordering::SeqCst) {
+                // SAFETY: every block from b's earliest source to b has its forces (`ready`):
+                // b's cross-block terms are done and no force pass that reads b's discs is
+                // left. The claim makes this thread b's only finisher.
+                keep(b, unsafe { s.finish::<GRAV>(b) });
             }
-            done
-        })
-        .collect();
+        }
+    };
+    (0..tasks).into_par_iter().for_each(|_| {
+        // A thread that starts takes the costlier half of what is left of the largest run;
+        // the first takes all. A late thread (its core was busy) thus still takes half the
+        // work left, and any cut gives the same sums.
+        let Some(run) = sched.take(&cost) else { return };
+        while let Some((b, first)) = sched.next(run) {
+            // SAFETY: block b belongs to this run alone. Its pairs read discs of blocks ≥ b:
+            // those of this run are not finished yet (a run goes in order), and those of
+            // later runs have b as a source, so they are deferred until b has its forces.
+            unsafe { s.forces::<DAMP, FRIC, PERIODIC>(b) };
+            if src[b] as usize >= first {
+                // SAFETY: every source of b lies in this run, at or before b: done.
+                keep(b, unsafe { s.finish::<GRAV>(b) });
+                sched.forced[b].store(true, Ordering::SeqCst);
+            } else {
+                sched.deferred[b].store(true, Ordering::SeqCst);
+                sched.forced[b].store(true, Ordering::SeqCst);
+            }
+        }
+        // The thread that sets the last force flag sees every flag set here (SeqCst), so
+        // every deferred block is claimed before the threads are joined.
+        finish_ready();
+    });
     clock.lap(|t| &mut t.forces_s);
-    let mut part = vec![(0.0, 0.0); blocks];
-    let mut finished = vec![false; blocks];
-    for (b, p) in parts.into_iter().flatten() {
-        (part[b], finished[b]) = (p, true);
-    }
-    let deferred: Vec<usize> = (0..blocks).filter(|&b| !finished[b]).collect();
-    // SAFETY: every block has its forces now; each deferred block is finished by one task.
-    let late: Vec<(usize, (f64, f64))> = deferred.into_par_iter().map(|b| (b, unsafe { s.finish::<GRAV>(b) })).collect();
-    for (b, p) in late {
-        part[b] = p;
-    }
+    debug_assert!((0..blocks).all(|b| sched.forced[b].load(Ordering::Relaxed)));
+    debug_assert!((0..blocks).all(|b| !sched.deferred[b].load(Ordering::Relaxed) || sched.claimed[b].load(Ordering::Relaxed)));
     clock.lap(|t| &mut t.integrate_s);
-    part.iter().fold((0.0, 0.0), |(s, m), &(ps, pm)| (s + ps, f64::max(m, pm)))
+    sched.part.iter().fold((0.0, 0.0), |(s, m), p| {
+        let (ps, pm) = (f64::from_bits(p[0].load(Ordering::Relaxed)), f64::from_bits(p[1].load(Ordering::Relaxed)));
+        (s + ps, f64::max(m, pm))
+    })
+}
+
+/// Who does which block in one parallel cycle. Runs are contiguous ranges of blocks, each
+/// worked by one thread in order; a thread that joins splits the largest run (under a lock,
+/// taken once per block: a few dozen times per cycle).
+struct Schedule {
+    /// (first, next, end) of each run.
+    runs: Mutex<Vec<(usize, usize, usize)>>,
+    /// Block b has its forces; b was deferred (a source before its run); b has a finisher.
+    forced: Vec<AtomicBool>,
+    deferred: Vec<AtomicBool>,
+    claimed: Vec<AtomicBool>,
+    /// Block b's (Σ|v|² + (ωr)², max |v|²), as bits.
+    part: Vec<[AtomicU64; 2]>,
+}
+
+impl Schedule {
+    fn new(blocks: usize) -> Self {
+        let flags = || (0..blocks).map(|_| AtomicBool::new(false)).collect();
+        Schedule {
+            runs: Mutex::new(Vec::new()),
+            forced: flags(),
+            deferred: flags(),
+            claimed: flags(),
+            part: (0..blocks).map(|_| [AtomicU64::new(0), AtomicU64::new(0)]).collect(),
+        }
+    }
+
+    fn runs(&self) -> std::sync::MutexGuard<'_, Vec<(usize, usize, usize)>> {
+        // A poisoned lock means a thread panicked mid-cycle; the panic propagates at the join.
+        self.runs.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// A new run: all blocks for the first thread, then the later half (by `cost`) of the
+    /// costliest run left of those with two blocks or more to go.
+    fn take(&self, cost: &[u64]) -> Option<usize> {
+        let mut runs = self.runs();
+        if runs.is_empty() {
+            runs.push((0, 0, cost.len()));
+            return Some(0);
+        }
+        let left = |&(_, next, end): &(usize, usize, usize)| cost[next..end].iter().sum::<u64>();
+        let (r, &(first, next, end)) = runs.iter().enumerate().filter(|(_, run)| run.2 - run.1 >= 2).max_by_key(|(_, run)| left(run))?;
+        // The first block s > next from which the rest costs at most half.
+        let half = left(&(first, next, end)) / 2;
+        let mut s = end;
+        let mut tail = 0;
+        while s > next + 1 && tail + cost[s - 1] <= half {
+            s -= 1;
+            tail += cost[s];
+        }
+        if s == end {
+            s = end - 1;
+        }
+        runs[r].2 = s;
+        runs.push((s, s, end));
+        Some(runs.len() - 1)
+    }
+
+    /// The next block of run `r` and the run's first block, or None when it is done.
+    fn next(&self, r: usize) -> Option<(usize, usize)> {
+        let mut runs = self.runs();
+        let (first, next, end) = runs[r];
+        (next < end).then(|| {
+            runs[r].1 = next + 1;
+            (next, first)
+        })
+    }
+
+    /// Every block from `src` (b's earliest source) to b has its forces.
+    fn ready(&self, b: usize, src: usize) -> bool {
+        self.forced[src..=b].iter().all(|f| f.load(Ordering::SeqCst))
+    }
+}
+
+/// Estimated work of each block (about 0.5 ns units on this machine's 1e5-disc benchmark):
+/// its force pass per pair and per disc, and its finish per disc. Only the cut between runs
+/// depends on it, never a result.
+fn block_costs(start: &[u32], n: usize, blocks: usize) -> Vec<u64> {
+    (0..blocks)
+        .map(|b| {
+            let (lo, hi) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
+            11 * (start[hi] - start[lo]) as u64 + 9 * (hi - lo) as u64
+        })
+        .collect()
 }
 
 /// The arrays of one cycle, shared by the threads that work on disjoint blocks. Mutable
@@ -236,6 +339,20 @@ impl Shared<'_> {
         c: &mut usize,
     ) {
         let g = &slots[q..q + W::N];
+        // Ahead of the hardware's stream prefetchers (a dozen streams, restarted at every
+        // page): this block's pair streams PF pairs on, and disc i of the pair PF/2 on.
+        {
+            let (pq, pk) = (q + PF, q + PF / 2);
+            prefetch(slots.as_ptr().wrapping_add(pq));
+            prefetch(fs.as_ptr().wrapping_add(pq));
+            prefetch(out.as_ptr().wrapping_add(pq));
+            if pk < slots.len() {
+                // SAFETY: slot pk is in bounds (checked) and its i a disc of the scene.
+                let s = unsafe { slots.get_unchecked(pk) };
+                prefetch(self.kin.wrapping_add(s.i as usize));
+                prefetch(self.kin.wrapping_add(s.j as usize));
+            }
+        }
         let (mut ia, mut ib, mut il, mut is) = ([0usize; 4], [0usize; 4], [0usize; 4], [0usize; 4]);
         for (l, slot) in g.iter().enumerate() {
             (ia[l], ib[l], il[l], is[l]) = (slot.i as usize, slot.j as usize, slot.law(), slot.image());
@@ -314,6 +431,21 @@ impl Shared<'_> {
     }
 }
 
+/// How many pairs ahead the force pass prefetches.
+const PF: usize = 32;
+
+/// Ask for the cache line holding `p` (a hint: any address is allowed, nothing is read).
+#[inline(always)]
+fn prefetch<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults and reads nothing the program sees (SSE, baseline x86-64).
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p as *const i8)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
+
 /// The damping terms of the update beyond (4.14)'s c1 ([`crate::engine::damping`]).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct DampTerms {
@@ -381,4 +513,68 @@ fn integrate<const GRAV: bool, const REL: bool, const LOCAL: bool>(
         max = if v2 > max { v2 } else { max };
     }
     (sum, max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `tasks` joiners in a pool of `threads`: with fewer threads than tasks some join late or
+    /// after the others are done (the pool runs them in turn), so runs are cut at varying
+    /// blocks and deferred blocks are finished by varying threads.
+    fn cycles(base: &crate::World, threads: usize, tasks: usize, n: usize) -> u64 {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut w = base.clone();
+        let (law, dt) = (LawParams { dt: w.params.dt, beta: 0.0 }, w.params.dt);
+        let terms = DampTerms { alpha: 0.0, field: ReferenceField::default(), local: 0.0 };
+        pool.install(|| {
+            for _ in 0..n {
+                let mut none = None;
+                let mut clock = Clock::new(&mut none);
+                run::<false, true, true, false>(&mut w.discs, &mut w.pairs, law, dt, [0.0; 2], tasks, &terms, &mut clock);
+            }
+        });
+        w.state_digest()
+    }
+
+    #[test]
+    fn every_schedule_of_runs_gives_the_bits_of_one_thread() {
+        let mut base = crate::prep::bench::dense_sample(30_000, 5).expect("sample");
+        for k in 0..base.discs().len() {
+            let d = base.discs().kin[k];
+            base.set_velocity(k, [d.vx + 5.0 * (d.y * 0.05).sin(), d.vy]);
+        }
+        base.prepare();
+        let blocks = base.discs().len().div_ceil(BLOCK);
+        assert!(blocks >= 8, "{blocks} blocks");
+        // The periodic cell wraps: the last blocks have block 0 as a source.
+        assert!(base.pairs.block_src[blocks - 1] == 0);
+        let one = cycles(&base, 1, 1, 30);
+        assert_ne!(one, base.state_digest());
+        for (threads, tasks) in [(1, 3), (2, 2), (2, 7), (3, 3), (3, 16)] {
+            assert_eq!(cycles(&base, threads, tasks, 30), one, "{threads} threads, {tasks} tasks");
+        }
+    }
+
+    #[test]
+    fn a_joining_thread_takes_the_later_half_of_the_largest_run() {
+        let s = Schedule::new(8);
+        let cost = [1, 1, 1, 1, 1, 1, 1, 9];
+        assert_eq!(s.take(&cost), Some(0));
+        assert_eq!(s.next(0), Some((0, 0)));
+        // Left: blocks 1..8 costing 15; the later half by cost is block 7 alone.
+        assert_eq!(s.take(&cost), Some(1));
+        assert_eq!(*s.runs(), vec![(0, 1, 7), (7, 7, 8)]);
+        // Then run 0 (blocks 1..7), the costliest that has two blocks to go: split at 4.
+        assert_eq!(s.take(&cost), Some(2));
+        assert_eq!(*s.runs(), vec![(0, 1, 4), (7, 7, 8), (4, 4, 7)]);
+        let order: Vec<_> = std::iter::from_fn(|| s.next(0)).collect();
+        assert_eq!(order, vec![(1, 0), (2, 0), (3, 0)]);
+        assert_eq!(s.next(1), Some((7, 7)));
+        assert_eq!(s.next(1), None);
+        // Nothing with two blocks to go is left to split.
+        s.next(2);
+        s.next(2);
+        assert_eq!(s.take(&cost), None);
+    }
 }

@@ -570,10 +570,27 @@ impl World {
             let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
             (a.r + b.r - (dx * dx + dy * dy).sqrt()) / a.r.min(b.r)
         };
-        let first = if self.use_parallel() {
-            (0..pairs.len()).into_par_iter().position_first(|p| ratio(p) > limit)
+        // A cheap test first, without the square root and the division: ratio > limit means
+        // r_a + r_b − limit·min(r_a, r_b) > |d|. It keeps a margin (1e-6 of |d|²) far above the
+        // rounding of either form, so it passes every pair beyond the limit and the exact
+        // ratio decides.
+        let beyond = |p: usize| {
+            let (i, j) = pairs.keys[p];
+            let (a, b) = (&kin[i as usize], &kin[j as usize]);
+            let s = pairs.shift(p);
+            let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
+            let t = a.r + b.r - limit * a.r.min(b.r);
+            t > 0.0 && t * t >= (dx * dx + dy * dy) * (1.0 - 1e-6) && ratio(p) > limit
+        };
+        // Contiguous ranges, one per thread, each scanned in order: the first pair of the
+        // first range that has one is the first in pair order.
+        let tasks = if self.use_parallel() { rayon::current_num_threads() } else { 1 };
+        let len = pairs.len();
+        let range = |t: usize| t * len / tasks..(t + 1) * len / tasks;
+        let first = if tasks > 1 {
+            (0..tasks).into_par_iter().filter_map(|t| range(t).find(|&p| beyond(p))).min()
         } else {
-            (0..pairs.len()).position(|p| ratio(p) > limit)
+            (0..len).find(|&p| beyond(p))
         };
         match first {
             None => Ok(()),
@@ -742,7 +759,7 @@ pub(crate) struct Clock<'a> {
 }
 
 impl<'a> Clock<'a> {
-    fn new(times: &'a mut Option<PhaseTimes>) -> Self {
+    pub(crate) fn new(times: &'a mut Option<PhaseTimes>) -> Self {
         let last = times.map(|_| std::time::Instant::now());
         Clock { times, last }
     }
