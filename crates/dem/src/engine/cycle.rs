@@ -81,6 +81,7 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
         dt,
         g,
         terms: *terms,
+        prefetch: pairs.slots.len() >= PREFETCH_MIN_PAIRS,
     };
     let tasks = tasks.clamp(1, blocks.max(1));
     if tasks == 1 {
@@ -255,6 +256,8 @@ struct Shared<'a> {
     dt: f64,
     g: [f64; 2],
     terms: DampTerms,
+    /// Prefetch the pair streams ([`PF`]): the scene is larger than the caches.
+    prefetch: bool,
 }
 
 // SAFETY: the raw pointers are used under the block discipline of the module docs.
@@ -340,8 +343,9 @@ impl Shared<'_> {
     ) {
         let g = &slots[q..q + W::N];
         // Ahead of the hardware's stream prefetchers (a dozen streams, restarted at every
-        // page): this block's pair streams PF pairs on, and disc i of the pair PF/2 on.
-        {
+        // page): this block's pair streams PF pairs on, and the discs of the pair PF/2 on.
+        // Only for scenes beyond the caches: a small one pays the instructions for nothing.
+        if self.prefetch {
             let (pq, pk) = (q + PF, q + PF / 2);
             prefetch(slots.as_ptr().wrapping_add(pq));
             prefetch(fs.as_ptr().wrapping_add(pq));
@@ -430,6 +434,10 @@ impl Shared<'_> {
         }
     }
 }
+
+/// From this many pairs on (about 30 000 discs, 6 MB of state: beyond a core's 2 MB L2),
+/// the force pass prefetches.
+const PREFETCH_MIN_PAIRS: usize = 1 << 16;
 
 /// How many pairs ahead the force pass prefetches.
 const PF: usize = 32;
