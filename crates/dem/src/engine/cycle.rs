@@ -311,16 +311,41 @@ impl Shared<'_> {
         };
         let slots = &self.slots[p0..p1];
         force.iter_mut().for_each(|f| *f = [0.0; 3]);
+        // Two copies of the loop, with and without prefetching, so that a small scene does
+        // not test the flag per group.
+        // SAFETY: the caller's contract.
+        unsafe {
+            if self.prefetch {
+                self.sweep::<V, DAMP, FRIC, PERIODIC, true>(lo, hi, slots, force, fs, out, cross)
+            } else {
+                self.sweep::<V, DAMP, FRIC, PERIODIC, false>(lo, hi, slots, force, fs, out, cross)
+            }
+        }
+    }
+
+    /// The groups of a block's pairs, in order (see [`Self::forces`]).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sweep<V: Lanes, const DAMP: bool, const FRIC: bool, const PERIODIC: bool, const PREFETCH: bool>(
+        &self,
+        lo: usize,
+        hi: usize,
+        slots: &[Slot],
+        force: &mut [[f64; 3]],
+        fs: &mut [f64],
+        out: &mut [PairForce],
+        cross: &mut [[f64; 3]],
+    ) {
         let mut c = 0;
         let full = slots.len() / V::N * V::N;
         let mut q = 0;
         while q < slots.len() {
             // SAFETY: the caller's contract; q + N ≤ slots.len().
             if q < full {
-                unsafe { self.group::<V, DAMP, FRIC, PERIODIC>(lo, hi, q, slots, force, fs, out, cross, &mut c) };
+                unsafe { self.group::<V, DAMP, FRIC, PERIODIC, PREFETCH>(lo, hi, q, slots, force, fs, out, cross, &mut c) };
                 q += V::N;
             } else {
-                unsafe { self.group::<f64, DAMP, FRIC, PERIODIC>(lo, hi, q, slots, force, fs, out, cross, &mut c) };
+                unsafe { self.group::<f64, DAMP, FRIC, PERIODIC, false>(lo, hi, q, slots, force, fs, out, cross, &mut c) };
                 q += 1;
             }
         }
@@ -329,7 +354,7 @@ impl Shared<'_> {
     /// Pairs q..q + W::N of the block: the kernel, then the forces added in pair order.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    unsafe fn group<W: Lanes, const DAMP: bool, const FRIC: bool, const PERIODIC: bool>(
+    unsafe fn group<W: Lanes, const DAMP: bool, const FRIC: bool, const PERIODIC: bool, const PREFETCH: bool>(
         &self,
         lo: usize,
         hi: usize,
@@ -345,7 +370,7 @@ impl Shared<'_> {
         // Ahead of the hardware's stream prefetchers (a dozen streams, restarted at every
         // page): this block's pair streams PF pairs on, and the discs of the pair PF/2 on.
         // Only for scenes beyond the caches: a small one pays the instructions for nothing.
-        if self.prefetch {
+        if PREFETCH {
             let (pq, pk) = (q + PF, q + PF / 2);
             prefetch(slots.as_ptr().wrapping_add(pq));
             prefetch(fs.as_ptr().wrapping_add(pq));
