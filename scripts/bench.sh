@@ -66,7 +66,7 @@ for n, t, c in rows:
     print(line)
 print(f"1e6 discs: peak memory {mem[0]:.0f} MiB (the process, preparation included); scene state {mem[1]:.0f} bytes per disc")
 
-print("\nms per cycle by phase (one run each; with 2 threads 'forces' includes the blocks finished on the way):")
+print("\nms per cycle by phase (one run each; with 2 threads 'forces' includes every block's finish, 'integrate' is ~0):")
 for n, c in [(100000, 400), (1000000, 40)]:
     for t in (1, 2):
         p = bench(new, n, t, c, "--phases")["phases"]

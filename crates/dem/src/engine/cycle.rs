@@ -18,11 +18,20 @@
 //!
 //! - One thread: forces(b) then finish(b), block after block, each block finished while its
 //!   discs are still in cache.
-//! - T threads: the blocks are cut into T contiguous runs; each thread runs forces(b) then
-//!   finish(b) along its own run, but defers finish(b) when a source of b lies in an earlier
-//!   run (another thread may still be computing it, or reading b's discs). After all threads
-//!   are done, the deferred blocks are finished in parallel. The sums are the same as with
-//!   one thread, bit for bit.
+//! - T threads, in one parallel region: blocks are worked in contiguous *runs*, each by one
+//!   thread in order (forces(b) then finish(b)). The first thread to start takes all blocks;
+//!   each thread that joins takes the later half, by estimated cost, of the costliest run
+//!   left (so a thread whose core was busy and starts late still gets half of what is left).
+//!   A thread defers finish(b) when a source of b lies before its run (another thread may
+//!   still be computing it, or reading b's discs); a deferred block is finished by whichever
+//!   thread, after its run, finds every block from b's earliest source to b with its forces,
+//!   and claims it. The thread that sets the last force flag sees every flag, so every
+//!   block is finished before the threads are joined. The sums are the same as with one
+//!   thread, bit for bit, whatever the cuts and whoever finishes.
+//!
+//! Scenes larger than the caches (≥ [`PREFETCH_MIN_PAIRS`]) prefetch their pair streams
+//! ahead of the kernel: at 1e6 discs a cycle streams about 300 bytes per disc from memory
+//! (`docs/performance.md`), and without prefetching the memory time adds to the compute.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
