@@ -114,8 +114,8 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
     };
     // Deferred blocks, finished by whoever finds them ready after its own run (module docs).
     let finish_ready = || {
-        for b in 0..blocks {
-            if sched.deferred[b].load(Ordering::SeqCst) && sched.ready(b, src[b] as usize) && !sched.claimed[b].swap(true, Ordering::SeqCst) {
+        for (b, &src) in src.iter().enumerate() {
+            if sched.deferred[b].load(Ordering::SeqCst) && sched.ready(b, src as usize) && !sched.claimed[b].swap(true, Ordering::SeqCst) {
                 // SAFETY: every block from b's earliest source to b has its forces (`ready`):
                 // b's cross-block terms are done and no force pass that reads b's discs is
                 // left. The claim makes this thread b's only finisher.
