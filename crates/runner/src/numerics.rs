@@ -199,6 +199,22 @@ mod tests {
         assert!(Numerics { alpha: 0.0, ..s }.validate().is_ok());
         assert!(Numerics { rate_factor: 0.0, ..s }.validate().is_err());
         assert!(Numerics { servo_gain: -1.0, ..s }.validate().is_err());
+        let e = Numerics { track_cycles: 50, ..s }.validate().unwrap_err();
+        assert!(e.starts_with("track_cycles = 50") && e.contains("at least 100"), "{e}");
+        assert!(Numerics { track_cycles: 0, ..s }.validate().is_ok(), "0 is DISC's open loop");
+    }
+
+    #[test]
+    fn open_loop_jobs_keep_their_ids_and_tracked_ones_record_the_knob() {
+        // track_cycles = 0 is left out of the spec, so a job without tracking hashes as before
+        // the knob existed; any other value is in it.
+        let open = Numerics { track_cycles: 0, ..Numerics::preset(Fidelity::Standard) };
+        let j = serde_json::to_value(open).unwrap();
+        assert!(j.get("track_cycles").is_none(), "{j}");
+        let tracked = serde_json::to_value(Numerics::preset(Fidelity::Standard)).unwrap();
+        assert_eq!(tracked["track_cycles"], PRESET_TRACK_CYCLES);
+        let back: Numerics = serde_json::from_value(j).unwrap();
+        assert_eq!(back, open);
     }
 
     #[test]
