@@ -45,6 +45,11 @@ pub struct Boundary {
     pub changes: u64,
 }
 
+/// Every disc's centre, in disc order.
+pub fn centres(w: &World) -> Vec<[f64; 2]> {
+    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
+}
+
 fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 }
@@ -119,8 +124,11 @@ impl Boundary {
 
     /// Recompute the hull of the current centres. Returns true if the vertex set changed.
     pub fn update(&mut self, w: &World) -> bool {
-        let kin = &w.discs.kin;
-        let pts: Vec<[f64; 2]> = kin.iter().map(|k| [k.x, k.y]).collect();
+        self.update_at(&centres(w))
+    }
+
+    /// [`Boundary::update`] for the centres `pts` (the world's, in disc order).
+    pub fn update_at(&mut self, pts: &[[f64; 2]]) -> bool {
         if self.order.len() != pts.len() {
             self.order = (0..pts.len()).collect();
             self.order.sort_by(|&a, &b| pts[a][0].total_cmp(&pts[b][0]).then(pts[a][1].total_cmp(&pts[b][1])));
@@ -137,7 +145,7 @@ impl Boundary {
                 o[j] = k;
             }
         }
-        let hull = chain(&pts, &self.order);
+        let hull = chain(pts, &self.order);
         let changed = hull != self.vertices;
         if changed {
             if self.is_boundary.len() != pts.len() {

@@ -72,7 +72,7 @@ pub struct Control {
     /// discs yield to their own contact forces by F Δt²/m every cycle, so the sample strains
     /// more slowly than the prescribed rate by an amount that depends on Δt, the rate and the
     /// load path (measured with the corrected strain gauge, 1000 discs to εt = 10% at a quarter
-    /// of the thesis's rate, Δt = 0.2: 63% of the prescribed rate in pure shear, 25% in
+    /// of the thesis's rate, Δt = 0.2: 63% of the prescribed rate in pure shear, 11% in
     /// biaxial compression). With tracking, every prescribed entry of ε̇ gets the correction
     /// (ε̇^b t − ε)/T, where ε is the strain (4.17) measured since the stage began, clipped
     /// to ±[`MAX_TRACKING`] × |ε̇^b|: the sample's measured strain follows the prescribed path
@@ -329,8 +329,10 @@ impl Apparatus {
     /// Refresh the hull, close the strain increment, measure the stress. Returns whether the
     /// boundary set changed.
     pub fn refresh(&mut self, w: &mut World) -> bool {
-        let changed = self.boundary.update(w);
-        self.gauge.accumulate(w, &self.boundary);
+        // One copy of the centres serves the hull and the strain increment.
+        let pts = crate::apparatus::boundary::centres(w);
+        let changed = self.boundary.update_at(&pts);
+        self.gauge.accumulate_at(pts, &self.boundary.vertices);
         if changed {
             self.apply_motions(w);
         }

@@ -18,7 +18,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::apparatus::boundary::Boundary;
+use crate::apparatus::boundary::{Boundary, centres};
 use crate::engine::world::World;
 
 /// 2×2 tensor, row-major: `t[i][j]`.
@@ -188,31 +188,25 @@ pub struct StrainGauge {
 impl StrainGauge {
     /// Start measuring from the current boundary (strain zero).
     pub fn new(w: &World, b: &Boundary) -> Self {
-        Self::at(&centres(w), &b.vertices)
+        Self::at(centres(w), &b.vertices)
     }
 
     /// Start measuring from centres `pts` whose convex hull is `vertices` (counter-clockwise).
-    pub fn at(pts: &[[f64; 2]], vertices: &[usize]) -> Self {
+    pub fn at(pts: Vec<[f64; 2]>, vertices: &[usize]) -> Self {
         let mut g = StrainGauge::default();
         g.begin(pts, vertices);
         g
     }
 
-    fn begin(&mut self, pts: &[[f64; 2]], vertices: &[usize]) {
+    fn begin(&mut self, pts: Vec<[f64; 2]>, vertices: &[usize]) {
         self.vertices.clear();
         self.vertices.extend_from_slice(vertices);
-        self.start.clear();
-        self.start.extend_from_slice(pts);
+        self.start = pts;
     }
 
-    /// Close the current increment at the current positions and start the next one from the
-    /// (possibly changed) boundary `b`.
-    pub fn accumulate(&mut self, w: &World, b: &Boundary) {
-        self.accumulate_at(&centres(w), &b.vertices);
-    }
-
-    /// [`StrainGauge::accumulate`] for centres `pts` whose convex hull is now `vertices`.
-    pub fn accumulate_at(&mut self, pts: &[[f64; 2]], vertices: &[usize]) {
+    /// Close the current increment at the current centres `pts` (every disc's, in disc order)
+    /// and start the next one from them and their convex hull `vertices` (counter-clockwise).
+    pub fn accumulate_at(&mut self, pts: Vec<[f64; 2]>, vertices: &[usize]) {
         if self.vertices.len() >= 3 && self.start.len() == pts.len() {
             let curve = if vertices == self.vertices.as_slice() { self.vertices.clone() } else { self.curve_with(vertices) };
             let p: Vec<[f64; 2]> = curve.iter().map(|&k| self.start[k]).collect();
@@ -257,10 +251,6 @@ impl StrainGauge {
         curve.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
         curve
     }
-}
-
-fn centres(w: &World) -> Vec<[f64; 2]> {
-    w.discs.kin.iter().map(|k| [k.x, k.y]).collect()
 }
 
 /// Counts and densities of an assembly or sub-assembly.
@@ -684,16 +674,16 @@ mod tests {
         let pts = at(0.0);
         let hull = convex_hull(&pts);
         let a0 = area(&pts, &hull);
-        let mut gauge = StrainGauge::at(&pts, &hull);
-        let mut plain = StrainGauge::at(&pts, &hull);
+        let mut gauge = StrainGauge::at(pts.clone(), &hull);
+        let mut plain = StrainGauge::at(pts.clone(), &hull);
         let mut last = (pts, hull);
         for k in 1..=increments {
             let pts = at(k as f64 / increments as f64);
             let hull = convex_hull(&pts);
-            gauge.accumulate_at(&pts, &hull);
+            gauge.accumulate_at(pts.clone(), &hull);
             // The plain reading: close the increment on the start's own vertex set.
-            plain.accumulate_at(&pts, &last.1.clone());
-            plain.begin(&pts, &hull);
+            plain.accumulate_at(pts.clone(), &last.1.clone());
+            plain.begin(pts.clone(), &hull);
             last = (pts, hull);
         }
         let ln_v = (area(&last.0, &last.1) / a0).ln();
