@@ -58,24 +58,24 @@ fn less(p: [f64; 2], q: [f64; 2]) -> bool {
     p[0] < q[0] || (p[0] == q[0] && p[1] < q[1])
 }
 
-/// Convex hull (monotone chain) of `points` taken in `order`, which must be sorted by (x, y).
-/// Returns the vertex indices counter-clockwise starting from the lowest-x point; collinear
+/// Convex hull (monotone chain) of points `sorted` by (x, y). Returns the vertices'
+/// positions in `sorted`, counter-clockwise starting from the lowest-x point; collinear
 /// points are left out.
-fn chain(points: &[[f64; 2]], order: &[usize]) -> Vec<usize> {
-    let n = order.len();
+fn chain(sorted: &[[f64; 2]]) -> Vec<usize> {
+    let n = sorted.len();
     if n < 3 {
-        return order.to_vec();
+        return (0..n).collect();
     }
     let mut h: Vec<usize> = Vec::with_capacity(64);
-    for &k in order {
-        while h.len() >= 2 && cross(points[h[h.len() - 2]], points[h[h.len() - 1]], points[k]) <= 0.0 {
+    for k in 0..n {
+        while h.len() >= 2 && cross(sorted[h[h.len() - 2]], sorted[h[h.len() - 1]], sorted[k]) <= 0.0 {
             h.pop();
         }
         h.push(k);
     }
     let lower = h.len() + 1;
-    for &k in order.iter().rev().skip(1) {
-        while h.len() >= lower && cross(points[h[h.len() - 2]], points[h[h.len() - 1]], points[k]) <= 0.0 {
+    for k in (0..n - 1).rev() {
+        while h.len() >= lower && cross(sorted[h[h.len() - 2]], sorted[h[h.len() - 1]], sorted[k]) <= 0.0 {
             h.pop();
         }
         h.push(k);
@@ -88,7 +88,8 @@ fn chain(points: &[[f64; 2]], order: &[usize]) -> Vec<usize> {
 pub fn convex_hull(points: &[[f64; 2]]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..points.len()).collect();
     order.sort_by(|&a, &b| points[a][0].total_cmp(&points[b][0]).then(points[a][1].total_cmp(&points[b][1])));
-    chain(points, &order)
+    let sorted: Vec<[f64; 2]> = order.iter().map(|&k| points[k]).collect();
+    chain(&sorted).into_iter().map(|s| order[s]).collect()
 }
 
 /// Area and centroid of a simple polygon given counter-clockwise (shoelace formula).
@@ -132,20 +133,24 @@ impl Boundary {
         if self.order.len() != pts.len() {
             self.order = (0..pts.len()).collect();
             self.order.sort_by(|&a, &b| pts[a][0].total_cmp(&pts[b][0]).then(pts[a][1].total_cmp(&pts[b][1])));
-        } else {
-            // Insertion sort: O(N) when the order barely changed since the last update.
-            let o = &mut self.order;
-            for i in 1..o.len() {
-                let k = o[i];
-                let mut j = i;
-                while j > 0 && less(pts[k], pts[o[j - 1]]) {
-                    o[j] = o[j - 1];
-                    j -= 1;
-                }
-                o[j] = k;
-            }
         }
-        let hull = chain(pts, &self.order);
+        // Insertion sort: O(N) when the order barely changed since the last update. It moves
+        // the points with their indices, so that the sort and the chain read memory in order
+        // (through the indices they cost 5% of a Table 5.1 job).
+        let o = &mut self.order;
+        let mut sorted: Vec<[f64; 2]> = o.iter().map(|&k| pts[k]).collect();
+        for i in 1..o.len() {
+            let (k, p) = (o[i], sorted[i]);
+            let mut j = i;
+            while j > 0 && less(p, sorted[j - 1]) {
+                o[j] = o[j - 1];
+                sorted[j] = sorted[j - 1];
+                j -= 1;
+            }
+            o[j] = k;
+            sorted[j] = p;
+        }
+        let hull: Vec<usize> = chain(&sorted).into_iter().map(|s| o[s]).collect();
         let changed = hull != self.vertices;
         if changed {
             if self.is_boundary.len() != pts.len() {

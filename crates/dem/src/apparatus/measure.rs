@@ -96,7 +96,8 @@ pub fn strain_invariants(e: &Tensor) -> StrainInvariants {
 pub fn contact_stress(w: &World, b: &Boundary) -> Tensor {
     let mut s = [[0.0; 2]; 2];
     let kin = &w.discs.kin;
-    for c in w.contacts() {
+    // A contact without force adds nothing (+0.0 stays +0.0): skip its geometry.
+    for c in w.loaded_contacts() {
         let (bi, bj) = (b.is_boundary[c.i], b.is_boundary[c.j]);
         if bi && bj {
             continue;
@@ -247,9 +248,11 @@ impl StrainGauge {
         was.sort_unstable();
         let mut curve = self.vertices.clone();
         curve.extend(now.iter().copied().filter(|k| was.binary_search(k).is_err()));
-        let angle = |k: usize| (self.start[k][1] - c[1]).atan2(self.start[k][0] - c[0]);
-        curve.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
-        curve
+        // Each angle once (an atan2 per comparison was 2.5% of a Table 5.1 job); the order
+        // is total (ties by index), so the result does not depend on how it is sorted.
+        let mut keyed: Vec<(f64, usize)> = curve.iter().map(|&k| ((self.start[k][1] - c[1]).atan2(self.start[k][0] - c[0]), k)).collect();
+        keyed.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        keyed.into_iter().map(|(_, k)| k).collect()
     }
 }
 

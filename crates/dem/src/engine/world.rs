@@ -237,7 +237,13 @@ impl World {
     /// Set a disc's motion mode.
     pub fn set_motion(&mut self, k: usize, m: Motion) {
         self.discs.motion[k] = m;
-        self.stale = true;
+        // Only the disc's integration row depends on its motion: fix it in place (the
+        // flexible boundary changes a few vertices every hull refresh, and a full refresh —
+        // pair laws, slots, cross lists — cost 7% of a Table 5.1 job). Stale data is rebuilt
+        // whole by `refresh`, which writes the same row.
+        if !self.stale {
+            self.discs.integ_row[k] = integ_row(self.discs.ty[k], m);
+        }
     }
 
     /// The friction coefficient μ of every disc type.
@@ -375,7 +381,7 @@ impl World {
         for k in 0..d.kin.len() {
             let ty = d.ty[k];
             d.kin[k].r = self.types[ty as usize].radius;
-            d.integ_row.push(2 * ty + (d.motion[k] == Motion::Prescribed) as u32);
+            d.integ_row.push(integ_row(ty, d.motion[k]));
         }
         self.pairs.refresh(&self.discs.kin, &self.discs.ty, &self.types, &self.domain);
         self.stale = false;
@@ -603,8 +609,18 @@ impl World {
 
     /// Pairs currently touching, with their geometry: (i, j, unit normal i→j, distance, force).
     pub fn contacts(&self) -> impl Iterator<Item = Contact> + '_ {
+        self.contacts_where(|_| true)
+    }
+
+    /// [`World::contacts`] without those whose last force pass left no force (the pairs that
+    /// did not touch then): what a sum of contact forces needs, without their geometry.
+    pub fn loaded_contacts(&self) -> impl Iterator<Item = Contact> + '_ {
+        self.contacts_where(|o| o.fn_ != 0.0 || o.ft != 0.0)
+    }
+
+    fn contacts_where<'a>(&'a self, keep: impl Fn(&PairForce) -> bool + 'a) -> impl Iterator<Item = Contact> + 'a {
         let pairs = &self.pairs;
-        pairs.keys.iter().zip(&pairs.out).enumerate().filter_map(move |(p, (&(i, j), o))| {
+        pairs.keys.iter().zip(&pairs.out).enumerate().filter(move |(_, (_, o))| keep(o)).filter_map(move |(p, (&(i, j), o))| {
             let (a, b) = (&self.discs.kin[i as usize], &self.discs.kin[j as usize]);
             let s = pairs.shift(p);
             let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
@@ -712,13 +728,17 @@ impl World {
         let (c1, den) = damping_factors(alpha, dt);
         // Relative damping acts against the field these discs apply.
         self.reference = ReferenceField { rate: l, centre };
+        // Δt/(m(1+αΔt/2)) rounds differently from the free discs' (Δt/(1+αΔt/2))/m in
+        // `refresh`; it is kept as it is because results are compared bit for bit. Once per
+        // type, not per disc: two divisions per boundary disc and cycle were 2% of a test.
+        let mobility = |t: &DiscType| (dt / (t.mass() * den), dt / (t.inertia() * den));
+        let per_type: Vec<(f64, f64)> =
+            if respond && self.types.len() <= discs.len() { self.types.iter().map(mobility).collect() } else { Vec::new() };
         for &k in discs {
             let (vx, vy, spin) = if respond {
-                // Δt/(m(1+αΔt/2)) rounds differently from the free discs' (Δt/(1+αΔt/2))/m in
-                // `refresh`; it is kept as it is because results are compared bit for bit.
-                let t = &self.types[self.discs.ty[k] as usize];
                 let f = self.discs.force[k];
-                let (am, ai) = (dt / (t.mass() * den), dt / (t.inertia() * den));
+                let ty = self.discs.ty[k] as usize;
+                let (am, ai) = per_type.get(ty).copied().unwrap_or_else(|| mobility(&self.types[ty]));
                 // The response has no memory of the last step (v restarts from (4.20)), so only
                 // the spin carries damping: viscous through c1, local on the moment.
                 let w0 = self.discs.kin[k].w;
@@ -738,6 +758,12 @@ impl World {
     fn max_radius(&self) -> f64 {
         self.types.iter().map(|t| t.radius).fold(0.0, f64::max)
     }
+}
+
+/// A disc's row of the integration table `Discs::integ`: two rows per type, free then
+/// prescribed (its factors are zero: the disc keeps the velocity it is given).
+fn integ_row(ty: u32, m: Motion) -> u32 {
+    2 * ty + (m == Motion::Prescribed) as u32
 }
 
 /// The factors of the damped central-difference update (4.14) for global damping α and step
