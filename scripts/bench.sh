@@ -19,8 +19,9 @@ import json, os, statistics, subprocess, sys
 rounds, baseline = int(sys.argv[1]), sys.argv[2]
 new = "./target/release/disco"
 builds = [("new", new)] + ([("baseline", baseline)] if baseline else [])
-# (discs, threads, cycles): about 4e7 disc-cycles per run.
-rows = [(1000, 1, 40000), (10000, 1, 4000), (100000, 1, 400), (100000, 2, 400), (1000000, 1, 40), (1000000, 2, 40)]
+# (discs, threads, cycles): 4e7–1e8 disc-cycles per run (longer at 1e5 and 1e6, whose runs are
+# short next to the machine's swings).
+rows = [(1000, 1, 40000), (10000, 1, 4000), (100000, 1, 1000), (100000, 2, 1000), (1000000, 1, 60), (1000000, 2, 60)]
 
 def bench(exe, n, t, c, *extra):
     out = subprocess.run([exe, "bench", "--discs", str(n), "--cycles", str(c), "--threads", str(t), "--format", "json", *extra],
@@ -46,9 +47,14 @@ goal = {
     (1000, 1): ("≥ 6.0e7", med[("new", 1000, 1)] >= 6e7),
     (100000, 1): ("≥ 0.8 × 1e3 rate", med[("new", 100000, 1)] >= 0.8 * base1),
     (1000000, 1): ("≥ 0.7 × 1e3 rate", med[("new", 1000000, 1)] >= 0.7 * base1),
-    (100000, 2): ("≥ 1.8 × 1 thread", med[("new", 100000, 2)] >= 1.8 * med[("new", 100000, 1)]),
-    (1000000, 2): ("≥ 1.8 × 1 thread", med[("new", 1000000, 2)] >= 1.8 * med[("new", 1000000, 1)]),
 }
+# Two threads against one: the median of each round's ratio (the two runs follow each other,
+# so a change of the machine's load between rounds does not enter a ratio).
+paired = {}
+for n in (100000, 1000000):
+    ratios = [two / one for one, two in zip(rate[("new", n, 1)], rate[("new", n, 2)])]
+    paired[n] = (statistics.median(ratios), min(ratios), max(ratios))
+    goal[(n, 2)] = (f"≥ 1.8 × 1 thread (paired per round: {paired[n][0]:.2f}, {paired[n][1]:.2f}–{paired[n][2]:.2f})", paired[n][0] >= 1.8)
 head = f"{'discs':>8} {'threads':>7} {'disc-cycles/s (median, min–max)':>34} {'vs 1e3':>7} {'vs 1 thr':>8}"
 if baseline:
     head += f" {'baseline':>10} {'new/base':>8}"
