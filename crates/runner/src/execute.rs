@@ -161,7 +161,7 @@ fn sample_spec(job: &JobSpec) -> Result<sample::SampleSpec, JobError> {
 fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> Result<Sample, JobError> {
     let spec = sample_spec(job)?;
     let key = job.sample_key();
-    let base_key = format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16));
+    let base_key = frictionless_key(&spec);
     let slice = slice_for(spec.sizes.iter().map(|s| s.1).sum());
     let (mut compacting, mut finishing) = match resume {
         Some(Resume::Compacting(c)) => (Some(c), None),
@@ -211,6 +211,28 @@ fn prepared_sample(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>
         postcard::to_stdvec(&s).map_err(fatal)
     };
     stored(sink, &key, &mut make)
+}
+
+/// Key of the frictionless part of a sample (`samples.key`), shared by every sample that
+/// differs only in μ or K0.
+fn frictionless_key(spec: &sample::SampleSpec) -> String {
+    format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16))
+}
+
+/// The prepared-sample keys [`prepared_sample`] takes for `job` (the frictionless part, then
+/// the job's sample), known before it runs: the claim order keeps a worker off a job whose
+/// sample another worker of the process is still making (`queue::claim`). A sample this
+/// executor would refuse yields its [`JobSpec::sample_key`] alone.
+pub fn sample_keys(job: &JobSpec) -> Vec<String> {
+    match sample_spec(job) {
+        Ok(spec) => vec![frictionless_key(&spec), job.sample_key()],
+        Err(_) => vec![job.sample_key()],
+    }
+}
+
+/// Number of discs of `job`'s sample, if its size distribution resolves.
+pub fn disc_count(job: &JobSpec) -> Option<usize> {
+    sizes_of(job).ok().map(|s| s.iter().map(|c| c.1).sum())
 }
 
 /// What the store holds under `key` (made by `make` if nothing is), decoded; made again and

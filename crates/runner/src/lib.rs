@@ -13,6 +13,8 @@
 //!   pool; writes fenced by lease); [`queue`]: job states ([`queue::JobStatus`]), leases and
 //!   every SQL statement on `jobs`; [`dbfile`]: what `--db` may be, schema versions,
 //!   read-only opening, one-file finish and backups;
+//! - [`plan`]: what is known of a job's work before it runs (the claim order's cost and
+//!   sample keys);
 //! - [`checkpoint`]: atomic checksummed checkpoint files; [`fsguard`]: no network filesystems;
 //! - [`owner`]: a process working on a database — its lock file (liveness) and health record;
 //! - [`scheduler`]: worker pool, leases, signals, progress bars, job logs, the sink (one file
@@ -35,6 +37,7 @@ pub mod identity;
 pub mod ingest;
 pub mod numerics;
 pub mod owner;
+pub mod plan;
 pub mod query;
 pub mod queue;
 pub mod results;

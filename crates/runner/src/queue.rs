@@ -25,6 +25,7 @@
 use sqlx::{Row, SqliteConnection, SqlitePool};
 
 use crate::campaign::Campaign;
+use crate::plan::JobPlan;
 use crate::results::JobSummary;
 
 /// Where a job is in the queue (the `jobs.status` column).
@@ -139,9 +140,10 @@ pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u6
     let mut new = 0;
     for (pos, j) in c.jobs.iter().enumerate() {
         let spec = serde_json::to_string(j).map_err(|e| sqlx::Error::Protocol(e.to_string()))?;
+        let plan = JobPlan::of(j);
         let r = sqlx::query(
-            "INSERT OR IGNORE INTO jobs (id, seq, test, load_path, mu, kn_r, spec, status, created_at, updated_at)
-             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, ?, 'queued', ?, ?)",
+            "INSERT OR IGNORE INTO jobs (id, seq, test, load_path, mu, kn_r, spec, cost, sample_keys, status, created_at, updated_at)
+             VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM jobs), ?, ?, ?, ?, ?, ?, ?, 'queued', ?, ?)",
         )
         .bind(&j.id)
         .bind(&j.test)
@@ -149,6 +151,8 @@ pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u6
         .bind(j.material.mu)
         .bind(j.material.kn_r)
         .bind(&spec)
+        .bind(plan.cost)
+        .bind(plan.keys_json())
         .bind(now)
         .bind(now)
         .execute(&mut *conn)
@@ -164,6 +168,25 @@ pub async fn submit(conn: &mut SqliteConnection, c: &Campaign, now: i64) -> R<u6
     Ok(new)
 }
 
+/// Estimate the jobs inserted by a build before migration 0008 (`cost` NULL) from their
+/// stored specs; a spec this build cannot read gets cost 0 (claimed last) and no keys.
+/// Returns how many jobs were estimated.
+pub async fn estimate_missing(conn: &mut SqliteConnection) -> R<u64> {
+    let rows = sqlx::query("SELECT id, spec FROM jobs WHERE cost IS NULL").fetch_all(&mut *conn).await?;
+    for row in &rows {
+        let (id, spec): (String, String) = (row.try_get("id")?, row.try_get("spec")?);
+        let plan = serde_json::from_str::<crate::spec::JobSpec>(&spec).map(|j| JobPlan::of(&j));
+        let (cost, keys) = plan.as_ref().map_or((0.0, None), |p| (p.cost, Some(p.keys_json())));
+        sqlx::query("UPDATE jobs SET cost = ?, sample_keys = ? WHERE id = ? AND cost IS NULL")
+            .bind(cost)
+            .bind(keys)
+            .bind(&id)
+            .execute(&mut *conn)
+            .await?;
+    }
+    Ok(rows.len() as u64)
+}
+
 const IN_CAMPAIGN: &str = " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?)";
 
 /// The job's last attempt advanced: a checkpoint was recorded past the one it resumed from.
@@ -174,9 +197,23 @@ const PROGRESSED: &str = "EXISTS (SELECT 1 FROM checkpoints c WHERE c.job = jobs
 const TAKEOVER: &str = "status = 'running' AND (lease_owner IS NULL OR EXISTS (SELECT 1 FROM json_each(?1) s
      WHERE json_extract(s.value, '$[0]') = jobs.id AND json_extract(s.value, '$[1]') = jobs.beat))";
 
+/// The claim order (`?3`: the claimer, a process). First the jobs that would not wait: a job
+/// needing a prepared sample (`sample_keys`, migration 0008) that a running job of this
+/// process needs too and that is not stored yet would block on that job's preparation
+/// (`scheduler::sink`, one maker per key), so it goes after every other runnable job — and is
+/// still claimed when it is the only one. Then the longest expected job first (`cost`, LPT:
+/// Table 5.1's stiff-disc jobs, 3–6 × the others, came last in campaign order and ended the
+/// run on one worker), then campaign order (`seq`). Which worker runs a job never changes
+/// its results.
+const CLAIM_ORDER: &str = "EXISTS (SELECT 1 FROM json_each(jobs.sample_keys) k
+       WHERE k.value NOT IN (SELECT key FROM samples)
+         AND k.value IN (SELECT rk.value FROM jobs r, json_each(r.sample_keys) rk
+                         WHERE r.status = 'running' AND r.lease_owner = ?3)),
+     cost DESC, seq";
+
 /// Claim the next runnable job (queued or interrupted and held by nobody, or running but taken
-/// over — see the module documentation) for `owner`. `stale`: (job, beat) pairs the caller has seen unchanged for a
-/// whole lease.
+/// over — see the module documentation) for `owner`, in [`CLAIM_ORDER`]. `stale`: (job,
+/// beat) pairs the caller has seen unchanged for a whole lease.
 pub async fn claim(
     conn: &mut SqliteConnection,
     owner: &str,
@@ -203,13 +240,14 @@ pub async fn claim(
     q.execute(&mut *conn).await?;
 
     // Attempts count the starts since the job last advanced: progress in the previous attempt
-    // makes this one the first again.
+    // makes this one the first again. Order: see [`CLAIM_ORDER`].
+    let filter = if campaign.is_some() { " AND id IN (SELECT job FROM campaign_jobs WHERE campaign = ?4)" } else { "" };
     let sql = format!(
         "SELECT id, spec, CASE WHEN {PROGRESSED} THEN 0 ELSE attempts END AS attempts, epoch FROM jobs
          WHERE ((status IN ('queued', 'interrupted') AND lease_owner IS NULL) OR ({TAKEOVER})){filter}
-         ORDER BY seq LIMIT 1"
+         ORDER BY {CLAIM_ORDER} LIMIT 1"
     );
-    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(&stale_json).bind(now);
+    let mut q = sqlx::query(sqlx::AssertSqlSafe(sql)).bind(&stale_json).bind(now).bind(owner);
     if let Some(c) = campaign {
         q = q.bind(c);
     }
@@ -636,6 +674,86 @@ pub async fn slurm_release(conn: &mut SqliteConnection, job: &str, owner: &str, 
 #[cfg(test)]
 mod tests {
     use super::JobStatus;
+    use sqlx::{Connection, SqliteConnection};
+
+    /// A database of this build's schema in memory.
+    async fn db() -> SqliteConnection {
+        let mut c = SqliteConnection::connect("sqlite::memory:").await.unwrap();
+        crate::dbfile::MIGRATOR.run_direct(None, &mut c, false).await.unwrap();
+        c
+    }
+
+    async fn job(c: &mut SqliteConnection, id: &str, seq: i64, cost: Option<f64>, keys: Option<&str>) {
+        sqlx::query(
+            "INSERT INTO jobs (id, seq, load_path, mu, kn_r, spec, cost, sample_keys, status, created_at, updated_at)
+             VALUES (?, ?, 'p', 0.5, 1.0, '{}', ?, ?, 'queued', 0, 0)",
+        )
+        .bind(id)
+        .bind(seq)
+        .bind(cost)
+        .bind(keys)
+        .execute(&mut *c)
+        .await
+        .unwrap();
+    }
+
+    async fn claim(c: &mut SqliteConnection, owner: &str) -> Option<String> {
+        super::claim(c, owner, 60_000, None, &[], 0).await.unwrap().map(|j| j.id)
+    }
+
+    async fn stored(c: &mut SqliteConnection, key: &str) {
+        sqlx::query("INSERT INTO samples (key, spec, data, created_at) VALUES (?, '{}', x'00', 0)").bind(key).execute(&mut *c).await.unwrap();
+    }
+
+    /// Longest expected job first; equal costs, and jobs never estimated, in campaign order.
+    #[tokio::test]
+    async fn claims_the_longest_job_first_then_in_campaign_order() {
+        let mut c = db().await;
+        job(&mut c, "a", 1, Some(1.0), None).await;
+        job(&mut c, "b", 2, Some(5.0), None).await;
+        job(&mut c, "n", 3, None, None).await;
+        job(&mut c, "c", 4, Some(5.0), None).await;
+        let mut order = Vec::new();
+        while let Some(id) = claim(&mut c, "p").await {
+            order.push(id);
+        }
+        assert_eq!(order, ["b", "c", "a", "n"]);
+    }
+
+    /// A job needing a sample that a running job of the same process needs and that is not
+    /// stored yet (it would wait for that job to make it) goes after every other runnable
+    /// job, and is still claimed when it is the only one; other processes are not affected.
+    #[tokio::test]
+    async fn a_job_whose_sample_this_process_is_making_waits_while_another_is_runnable() {
+        let mut c = db().await;
+        job(&mut c, "s1", 1, Some(10.0), Some(r#"["base-s","s"]"#)).await;
+        job(&mut c, "s2", 2, Some(9.0), Some(r#"["base-s","s"]"#)).await;
+        job(&mut c, "u", 3, Some(8.0), Some(r#"["base-s","u"]"#)).await;
+        job(&mut c, "t", 4, Some(1.0), Some(r#"["base-t","t"]"#)).await;
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("s1"));
+        // s1 makes `base-s` then `s`: s2 and u would both wait.
+        assert_eq!(claim(&mut c, "q").await.as_deref(), Some("s2"), "another process does not wait on this one's locks");
+        sqlx::query("UPDATE jobs SET status = 'queued', lease_owner = NULL WHERE id = 's2'").execute(&mut c).await.unwrap();
+        stored(&mut c, "base-s").await;
+        // The frictionless part is stored: u makes its own sample from it, s2 still waits for `s`.
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("u"));
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("t"));
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("s2"), "the only runnable job is claimed even if it waits");
+        assert_eq!(claim(&mut c, "p").await, None);
+    }
+
+    /// Once the sample is stored, its jobs are claimed by cost again.
+    #[tokio::test]
+    async fn a_stored_sample_makes_its_jobs_claimable_by_cost() {
+        let mut c = db().await;
+        job(&mut c, "s1", 1, Some(10.0), Some(r#"["base-s","s"]"#)).await;
+        job(&mut c, "s2", 2, Some(9.0), Some(r#"["base-s","s"]"#)).await;
+        job(&mut c, "t", 3, Some(1.0), Some(r#"["base-t","t"]"#)).await;
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("s1"));
+        stored(&mut c, "base-s").await;
+        stored(&mut c, "s").await;
+        assert_eq!(claim(&mut c, "p").await.as_deref(), Some("s2"));
+    }
 
     /// The stored names are the ones the schema's CHECK constraint allows.
     #[test]

@@ -432,6 +432,13 @@ impl Store {
         // `run_direct` rather than `run`: the latter's `Acquire` bound makes every future that
         // opens a store non-`Send` (sqlx's own workaround for the compiler's inference).
         dbfile::MIGRATOR.run_direct(None, &mut conn, false).await?;
+        // Jobs of an older build get their claim-order estimate (migration 0008) once.
+        let mut tx = conn.begin().await?;
+        let estimated = queue::estimate_missing(&mut tx).await?;
+        tx.commit().await?;
+        if estimated > 0 {
+            tracing::info!(jobs = estimated, "estimated the cost of jobs inserted by an older build");
+        }
         drop(lock);
         let read = SqlitePoolOptions::new()
             .max_connections(4)

@@ -415,3 +415,110 @@ async fn an_older_database_is_upgraded_by_a_reader_and_keeps_its_rows_meaning() 
     let versions: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations ORDER BY version").fetch_all(&pool).await.unwrap();
     assert!(versions.contains(&4) && versions.contains(&5) && versions.contains(&7), "{versions:?}");
 }
+
+fn table_5_1() -> disco_runner::Campaign {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/table-5-1.toml");
+    disco_runner::Campaign::load(&p, None).unwrap()
+}
+
+/// Table 5.1 is claimed longest expected job first: the stiff-disc test with the most cycles
+/// (1024: pure shear with an unload/reload, cycles_scale 3.16) first; the next claim of the
+/// same process is not another stiff test (they need the stiff sample 1024's worker is
+/// making) but a soft one. Job ids and the
+/// display order (`seq`) stay the campaign's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn table_5_1_is_claimed_longest_first_and_not_onto_a_sample_being_made() {
+    let d = tempfile::tempdir().unwrap();
+    let c = table_5_1();
+    let s = Store::open(&d.path().join("t.sqlite")).await.unwrap();
+    s.submit(&c).await.unwrap();
+    let by_seq: Vec<(String, String, f64, String)> =
+        sqlx::query_as("SELECT id, test, cost, sample_keys FROM jobs ORDER BY seq").fetch_all(&s.read).await.unwrap();
+    let ids: Vec<&str> = c.jobs.iter().map(|j| j.id.as_str()).collect();
+    assert_eq!(by_seq.iter().map(|r| r.0.as_str()).collect::<Vec<_>>(), ids, "ids and display order are the campaign's");
+    let test_of = |id: &str| by_seq.iter().find(|r| r.0 == id).map(|r| r.1.clone()).unwrap();
+    let keys_of = |t: &str| -> Vec<String> { serde_json::from_str(&by_seq.iter().find(|r| r.1 == t).unwrap().3).unwrap() };
+    // The keys are the ones the physics executor takes: the frictionless part (shared by
+    // every μ), then the job's own sample.
+    let j1003 = c.jobs.iter().find(|j| j.test.as_deref() == Some("1003")).unwrap();
+    assert_eq!(keys_of("1003"), disco_runner::execute::sample_keys(j1003));
+    assert!(keys_of("1003")[0].starts_with("frictionless-") && keys_of("1003")[1] == j1003.sample_key());
+    assert_eq!(keys_of("1003")[0], keys_of("1007")[0]);
+    assert_ne!(keys_of("1003")[1], keys_of("1007")[1]);
+    assert_eq!(keys_of("1022"), keys_of("1025"));
+    assert_ne!(keys_of("1022")[0], keys_of("1003")[0]);
+
+    let claim = || s.writer.claim("me", 60_000, None, vec![]);
+    let first = claim().await.unwrap().unwrap();
+    assert_eq!(test_of(&first.id), "1024");
+    let second = claim().await.unwrap().unwrap();
+    let t2 = test_of(&second.id);
+    assert!(!["1022", "1025"].contains(&t2.as_str()), "claimed {t2} while its sample is being made");
+    // Costs: every stiff test above every soft one.
+    let cost = |t: &str| by_seq.iter().find(|r| r.1 == t).unwrap().2;
+    let soft_max = by_seq.iter().filter(|r| !["1022", "1024", "1025"].contains(&r.1.as_str())).map(|r| r.2).fold(0.0, f64::max);
+    assert!(cost("1022").min(cost("1025")) > soft_max, "{by_seq:?}");
+    assert!(cost("501") < cost("1003"), "500 discs cost less than 1000");
+    s.close().await.unwrap();
+}
+
+/// A database made at schema version 0007 (before the claim order's columns) opens, and its
+/// jobs get the estimate a new insertion would give them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_version_7_database_opens_and_its_jobs_get_costs() {
+    use sqlx::Connection;
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("migrations");
+    std::fs::create_dir(&old).unwrap();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    for e in std::fs::read_dir(&repo).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if name.as_str() < "0008_" {
+            std::fs::copy(e.path(), old.join(&name)).unwrap();
+        }
+    }
+    let db = dir.path().join("v7.sqlite");
+    std::fs::File::create(&db).unwrap();
+    let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
+    sqlx::migrate::Migrator::new(old.as_path()).await.unwrap().run(&mut conn).await.unwrap();
+    let c = table_5_1();
+    // Inserted as the 0007 build did; one row with a spec this build cannot read.
+    for (seq, j) in c.jobs.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO jobs (id, seq, test, load_path, mu, kn_r, spec, status, created_at, updated_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, 'queued', 0, 0)",
+        )
+        .bind(&j.id)
+        .bind(seq as i64 + 1)
+        .bind(&j.test)
+        .bind(&j.load_path)
+        .bind(j.material.mu)
+        .bind(j.material.kn_r)
+        .bind(serde_json::to_string(j).unwrap())
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    }
+    sqlx::query("INSERT INTO jobs (id, seq, load_path, mu, kn_r, spec, status, created_at, updated_at) VALUES ('000000000000', 99, 'p', 0.5, 1.0, '{}', 'done', 0, 0)")
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    conn.close().await.unwrap();
+
+    let s = Store::open(&db).await.unwrap();
+    for j in &c.jobs {
+        let (cost, keys): (Option<f64>, Option<String>) =
+            sqlx::query_as("SELECT cost, sample_keys FROM jobs WHERE id = ?").bind(&j.id).fetch_one(&s.read).await.unwrap();
+        let plan = disco_runner::plan::JobPlan::of(j);
+        assert_eq!((cost, keys), (Some(plan.cost), Some(plan.keys_json())), "job {:?}", j.test);
+    }
+    let (cost, keys): (Option<f64>, Option<String>) =
+        sqlx::query_as("SELECT cost, sample_keys FROM jobs WHERE id = '000000000000'").fetch_one(&s.read).await.unwrap();
+    assert_eq!((cost, keys), (Some(0.0), None));
+    // Re-submitting leaves the jobs as they are; claiming follows the estimates.
+    assert_eq!(s.submit(&c).await.unwrap(), 0);
+    let first = s.writer.claim("me", 60_000, None, vec![]).await.unwrap().unwrap();
+    assert_eq!(c.jobs.iter().find(|j| j.id == first.id).unwrap().test.as_deref(), Some("1024"));
+    s.close().await.unwrap();
+}
