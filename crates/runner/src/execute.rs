@@ -393,21 +393,6 @@ fn stage_of(job: &JobSpec, st: &StageSpec, dt_standard: f64, dt: f64) -> Stage {
     }
 }
 
-/// Rough cycle estimate of a stage with time step `dt` (for progress and ETA only).
-fn estimate(st: &Stage, dt: f64) -> u64 {
-    let r = st.control.rate;
-    // Deviatoric strain per cycle of the prescribed rate (4.18).
-    let per_cycle = ((r[0][0] - r[1][1]).powi(2) + (r[0][1] + r[1][0]).powi(2)).sqrt() * dt;
-    let by = st.until.iter().filter_map(|u| match *u {
-        EndCondition::Cycles(n) => Some(n),
-        EndCondition::DeviatoricStrain(x) | EndCondition::StageDeviatoricStrain(x) if per_cycle > 0.0 => {
-            Some((x / per_cycle) as u64)
-        }
-        _ => None,
-    });
-    by.min().unwrap_or(20_000).min(st.max_cycles)
-}
-
 /// The job's time step set on `world` (its fidelity's fraction of the critical step), and the
 /// dem stages of its load path, validated.
 fn stages_for(job: &JobSpec, world: &mut World) -> Result<Vec<Stage>, JobError> {
@@ -432,8 +417,8 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> R
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
     let stages = stages_for(job, &mut world)?;
-    let dt = world.params().dt;
-    let cycles_total = stages.iter().map(|s| estimate(s, dt)).sum::<u64>().max(1);
+    // The loading's expected cycles (the claim order's estimate, one rule for both).
+    let cycles_total = (crate::plan::loading_cycles(job).round() as u64).max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
     Ok(State { run, extracts: Vec::new(), load_start: start, stage_start: start, cycles_total: start + cycles_total })

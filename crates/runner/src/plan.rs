@@ -2,8 +2,9 @@
 //! (migration 0008) for the claim order (`queue::claim`): an estimated cost, and the keys of
 //! the prepared samples it needs.
 //!
-//! The cost only orders claims (longest expected job first, so a campaign does not end with
-//! one long job on one worker while the others idle): it is a crude estimate of the loading's
+//! The cost orders claims (longest expected job first, so a campaign does not end with one
+//! long job on one worker while the others idle), and its cycles are the total a running
+//! job's progress counts towards (`disco status`): it is an estimate of the loading's
 //! disc-cycles from the stages as written, scaled the way the executor scales cycle counts
 //! (`execute.rs`): × (0.2 / dt_fraction) × cycles_scale / rate_factor. Preparation is left
 //! out: it is shared by the jobs of a sample, and paid by whichever runs first.
@@ -11,7 +12,7 @@
 use crate::spec::JobSpec;
 
 /// Cycles assumed for a stage whose end is not a strain or a cycle count (a servo target,
-/// a steady state), as the executor's progress estimate assumes.
+/// a steady state).
 const UNKNOWN_STAGE_CYCLES: f64 = 20_000.0;
 /// Discs assumed when the size distribution does not resolve.
 const DEFAULT_DISCS: usize = 1000;
@@ -36,10 +37,17 @@ impl JobPlan {
     }
 }
 
-/// Estimated disc-cycles of `job`'s loading: per stage, the cycles to its strain at the
-/// written rate (εt counted from the start of the loading, as the end condition is), or its
-/// cycle count, capped by its `max_cycles`.
+/// Estimated disc-cycles of `job`'s loading ([`loading_cycles`] × its discs).
 fn cost(job: &JobSpec) -> f64 {
+    let discs = crate::execute::disc_count(job).unwrap_or(DEFAULT_DISCS);
+    loading_cycles(job) * discs as f64
+}
+
+/// Estimated cycles of `job`'s loading, as the executor will run them: per stage, the cycles
+/// to its strain at the written rate (εt counted from the start of the loading, as the end
+/// condition is), or its cycle count, capped by its `max_cycles`. Also the total that
+/// progress reports (`disco status`) count towards.
+pub fn loading_cycles(job: &JobSpec) -> f64 {
     let num = &job.numerics;
     let scale = crate::numerics::FRAC_RATES / num.dt_fraction.max(f64::MIN_POSITIVE) * job.cycles_scale
         / num.rate_factor.max(f64::MIN_POSITIVE);
@@ -80,8 +88,7 @@ fn cost(job: &JobSpec) -> f64 {
         eps_t += n * per_cycle;
         cycles += n;
     }
-    let discs = crate::execute::disc_count(job).unwrap_or(DEFAULT_DISCS);
-    cycles * scale * discs as f64
+    cycles * scale
 }
 
 #[cfg(test)]
