@@ -5,7 +5,7 @@
 # of 1e5 discs (shaken, so that contacts slide and the neighbour list rebuilds) ends in the
 # same bits on 1, 2 and 3 threads.
 #
-# Usage: scripts/bench.sh [ROUNDS]                       (default 3 rounds; about 3 minutes)
+# Usage: scripts/bench.sh [ROUNDS]                       (default 3 rounds; about 4–7 minutes)
 #        BASELINE=/path/to/other/disco scripts/bench.sh  (adds that build's rates, timed in the
 #                                                         same rounds, and the ratio)
 # The machine's load is printed: on a shared machine, compare builds in one run (BASELINE).
