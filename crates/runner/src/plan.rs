@@ -111,7 +111,7 @@ mod tests {
         assert!(near(cost("1003"), 601_250.0 * 1000.0), "{}", cost("1003"));
         assert!(near(cost("1005"), 300_120.0 * 1000.0), "{}", cost("1005"));
         assert!(near(cost("1025"), 6.32 * cost("1005")));
-        assert!(near(cost("1022") , 3.16 * cost("1015")));
+        assert!(near(cost("1022"), 3.16 * cost("1015")));
         assert!(near(cost("501"), cost("1003") / 2.0));
         // εt ends count from the start of the loading: extend to 5%, unload, extend to 15%.
         assert!(near(cost("1018"), cost("1005") + 80_000.0 * 1000.0), "{}", cost("1018"));

@@ -379,6 +379,22 @@ async fn a_job_that_does_not_stop_when_asked_is_left_interrupted_after_the_grace
     assert!(log.contains("did not stop within"), "{log}");
 }
 
+/// The repository's migrations that `keep` accepts, copied into `dir/migrations` (the schema
+/// of an older build).
+fn older_migrations(dir: &Path, keep: impl Fn(&str) -> bool) -> std::path::PathBuf {
+    let old = dir.join("migrations");
+    std::fs::create_dir(&old).unwrap();
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
+    for e in std::fs::read_dir(&repo).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name().into_string().unwrap();
+        if keep(&name) {
+            std::fs::copy(e.path(), old.join(&name)).unwrap();
+        }
+    }
+    old
+}
+
 /// A database of the build before issue 9 (every migration but 0004, which main had gained
 /// 0005 and 0007 without): a reader upgrades it (it can write there; issue 10's rule, see
 /// `dbfile::open_read_pool`), applying 0004 after the later ones, and old rows keep their
@@ -387,16 +403,7 @@ async fn a_job_that_does_not_stop_when_asked_is_left_interrupted_after_the_grace
 async fn an_older_database_is_upgraded_by_a_reader_and_keeps_its_rows_meaning() {
     use sqlx::Connection;
     let dir = tempfile::tempdir().unwrap();
-    let old = dir.path().join("migrations");
-    std::fs::create_dir(&old).unwrap();
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
-    for e in std::fs::read_dir(&repo).unwrap() {
-        let e = e.unwrap();
-        let name = e.file_name().into_string().unwrap();
-        if !name.starts_with("0004_") {
-            std::fs::copy(e.path(), old.join(&name)).unwrap();
-        }
-    }
+    let old = older_migrations(dir.path(), |name| !name.starts_with("0004_"));
     let db = dir.path().join("old.sqlite");
     std::fs::File::create(&db).unwrap();
     let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
@@ -468,16 +475,7 @@ async fn table_5_1_is_claimed_longest_first_and_not_onto_a_sample_being_made() {
 async fn a_version_7_database_opens_and_its_jobs_get_costs() {
     use sqlx::Connection;
     let dir = tempfile::tempdir().unwrap();
-    let old = dir.path().join("migrations");
-    std::fs::create_dir(&old).unwrap();
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../migrations");
-    for e in std::fs::read_dir(&repo).unwrap() {
-        let e = e.unwrap();
-        let name = e.file_name().into_string().unwrap();
-        if name.as_str() < "0008_" {
-            std::fs::copy(e.path(), old.join(&name)).unwrap();
-        }
-    }
+    let old = older_migrations(dir.path(), |name| name < "0008_");
     let db = dir.path().join("v7.sqlite");
     std::fs::File::create(&db).unwrap();
     let mut conn = sqlx::SqliteConnection::connect(&format!("sqlite://{}", db.display())).await.unwrap();
