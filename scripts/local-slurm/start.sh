@@ -129,7 +129,7 @@ if ((${#missing[@]})); then
   log "installing ${missing[*]}"
   export DEBIAN_FRONTEND=noninteractive
   apt_opts=(-o DPkg::Lock::Timeout=600 -o Dpkg::Use-Pty=0)
-  apt-get "${apt_opts[@]}" update -qq >"$STATE/apt.log" 2>&1 || log "apt-get update failed; trying the install anyway"
+  bash "$(dirname "$0")/../apt-update.sh" "$STATE/apt.log" || log "apt-get update failed; trying the install anyway"
   apt-get "${apt_opts[@]}" install -y -qq --no-install-recommends "${missing[@]}" >>"$STATE/apt.log" 2>&1 ||
     { tail -n 30 "$STATE/apt.log" >&2; die "apt-get install ${missing[*]} failed (log: $STATE/apt.log)"; }
   log "installed"
