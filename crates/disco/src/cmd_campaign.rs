@@ -117,10 +117,18 @@ pub fn check(path: &Path, format: Format, executor: &dyn Executor) -> anyhow::Re
     let c = Campaign::load(path, None)?;
     c.check_with(executor)?;
     print(&c.check_table(), format);
+    note_repeats(&c);
     if format == Format::Table {
         eprintln!("campaign `{}`: {} job{}", c.name, c.jobs.len(), if c.jobs.len() == 1 { "" } else { "s" });
     }
     Ok(())
+}
+
+/// Jobs that will repeat another's results ([`Campaign::repeat_notes`]), on stderr.
+fn note_repeats(c: &Campaign) {
+    for n in c.repeat_notes() {
+        eprintln!("note: {n}");
+    }
 }
 
 fn pool_config(a: &PoolArgs) -> RunConfig {
@@ -153,6 +161,7 @@ pub fn run(
     // Parse first: nothing is written for an invalid file.
     let c = Campaign::load(path, fidelity_override.map(Into::into))?;
     c.check_with(executor.as_ref())?;
+    note_repeats(&c);
     run_pool(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;
@@ -211,6 +220,7 @@ pub fn run(
 pub fn submit(path: &Path, db: &Path, executor: &dyn Executor) -> anyhow::Result<()> {
     let c = Campaign::load(path, None)?;
     c.check_with(executor)?;
+    note_repeats(&c);
     runtime()?.block_on(async move {
         let store = Store::open(db).await?;
         let new = store.submit(&c).await?;

@@ -281,6 +281,20 @@ impl JobSpec {
         crate::identity::hash_hex(&v, JOB_ID_LEN)
     }
 
+    /// What decides the job's results: its identity without the test label. Two jobs with
+    /// equal run keys give the same results bit for bit (the engine is deterministic), so a
+    /// campaign that has them runs the same test twice ([`crate::Campaign::repeats`]).
+    pub fn run_key(&self) -> String {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if let serde_json::Value::Object(m) = &mut v {
+            for k in ["id", "remarks", "params", "test"] {
+                m.remove(k);
+            }
+            m.insert("sample".into(), self.sample.identity_value());
+        }
+        crate::identity::hash_hex(&v, 16)
+    }
+
     /// The friction the job's sample is compacted with: the shared sample's, else the job's.
     pub fn prep_mu(&self) -> f64 {
         self.sample.prep_mu.unwrap_or(self.material.mu)

@@ -143,6 +143,27 @@ fn one_job(extra_job: &str) -> Campaign {
 }
 
 #[test]
+fn a_job_that_differs_only_in_its_test_label_is_named_as_a_repeat() {
+    let rows = |second: &str| {
+        parse(&format!(
+            "{BASE}\n[[job]]\ntest = \"a\"\nload_path = \"pure-shear\"\n[[job]]\ntest = \"b\"\nload_path = \"biaxial\"\n\
+             [[job]]\ntest = \"c\"\nload_path = \"pure-shear\"\n{second}\n"
+        ))
+        .unwrap()
+    };
+    let c = rows("");
+    assert_eq!(c.jobs.len(), 3, "distinct test labels are distinct jobs");
+    assert_eq!(c.repeats(), vec![(0, 2)]);
+    let notes = c.repeat_notes();
+    assert_eq!(notes.len(), 1);
+    assert!(notes[0].starts_with("test c (job ") && notes[0].contains("of test a (job ") && notes[0].contains("sample_seed"), "{}", notes[0]);
+    // Another realization, another friction, or other numerics: not a repeat.
+    for other in ["sample_seed = 8", "mu = 0.25", "dt_fraction = 0.1"] {
+        assert!(rows(other).repeats().is_empty(), "{other}");
+    }
+}
+
+#[test]
 fn number_spelling_does_not_change_identity_but_values_do() {
     let a = one_job("mu = 0.1");
     let b = one_job("mu = 0.10");

@@ -153,6 +153,43 @@ impl Campaign {
         Ok(())
     }
 
+    /// Jobs that repeat an earlier job of the campaign: (earlier, later) indices into `jobs`
+    /// of jobs that differ only in their test label ([`JobSpec::run_key`]), so the later one
+    /// will give the earlier one's results bit for bit. Table 5.1's 1003 and 1011 are such a
+    /// pair when they share a sample seed.
+    pub fn repeats(&self) -> Vec<(usize, usize)> {
+        let mut first = std::collections::HashMap::new();
+        let mut out = Vec::new();
+        for (k, j) in self.jobs.iter().enumerate() {
+            match first.entry(j.run_key()) {
+                std::collections::hash_map::Entry::Occupied(e) => out.push((*e.get(), k)),
+                std::collections::hash_map::Entry::Vacant(e) => {
+                    e.insert(k);
+                }
+            }
+        }
+        out
+    }
+
+    /// One line per [`Campaign::repeats`] pair, for the commands to print.
+    pub fn repeat_notes(&self) -> Vec<String> {
+        let name = |j: &JobSpec| match &j.test {
+            Some(t) => format!("test {t} (job {})", j.id),
+            None => format!("job {}", j.id),
+        };
+        self.repeats()
+            .into_iter()
+            .map(|(a, b)| {
+                format!(
+                    "{} has the sample and settings of {}: it will repeat its results bit for bit (the engine is deterministic); \
+                     give it its own `sample_seed` for another realization",
+                    name(&self.jobs[b]),
+                    name(&self.jobs[a])
+                )
+            })
+            .collect()
+    }
+
     /// `disco check` rows: `job`, `test`, `load_path`, `mu`, `kn_r`, then every other
     /// parameter that any job of the campaign sets, alphabetically.
     pub fn check_table(&self) -> Table {
