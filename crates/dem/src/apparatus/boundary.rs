@@ -66,22 +66,29 @@ fn chain(sorted: &[[f64; 2]]) -> Vec<usize> {
     if n < 3 {
         return (0..n).collect();
     }
-    let mut h: Vec<usize> = Vec::with_capacity(64);
-    for k in 0..n {
-        while h.len() >= 2 && cross(sorted[h[h.len() - 2]], sorted[h[h.len() - 1]], sorted[k]) <= 0.0 {
+    // The stack holds each vertex's position beside its index, so a turn test reads the
+    // stack's top, not `sorted` through two indices (the chain was 2.7% of a test's
+    // instructions). The tests and their order are the same.
+    let mut h: Vec<(usize, [f64; 2])> = Vec::with_capacity(64);
+    let turns_right = |h: &[(usize, [f64; 2])], floor: usize, p: [f64; 2]| {
+        let m = h.len();
+        m >= floor && cross(h[m - 2].1, h[m - 1].1, p) <= 0.0
+    };
+    for (k, &p) in sorted.iter().enumerate() {
+        while turns_right(&h, 2, p) {
             h.pop();
         }
-        h.push(k);
+        h.push((k, p));
     }
     let lower = h.len() + 1;
-    for k in (0..n - 1).rev() {
-        while h.len() >= lower && cross(sorted[h[h.len() - 2]], sorted[h[h.len() - 1]], sorted[k]) <= 0.0 {
+    for (k, &p) in sorted[..n - 1].iter().enumerate().rev() {
+        while turns_right(&h, lower, p) {
             h.pop();
         }
-        h.push(k);
+        h.push((k, p));
     }
     h.pop();
-    h
+    h.into_iter().map(|(k, _)| k).collect()
 }
 
 /// Convex hull of a point set, counter-clockwise (for tests and one-off use).

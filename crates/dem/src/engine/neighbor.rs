@@ -68,6 +68,10 @@ pub struct Pairs {
     /// entries so that any 4-bit code indexes it without a bounds check).
     #[serde(skip)]
     pub(crate) shifts: [[f64; 2]; 16],
+    /// Some entry of `shifts` is not zero (a periodic cell): else [`Pairs::shift`] skips the
+    /// lookup, whose image decoding was 1% of an open-plane test's instructions.
+    #[serde(skip)]
+    any_shift: bool,
     /// For each block, the earliest block holding the i of a pair whose j is in it (the block
     /// itself if none): the blocks its cycle must wait for (see [`crate::engine::cycle`]).
     #[serde(skip)]
@@ -131,10 +135,16 @@ impl Pairs {
                 self.shifts[image_code([ix, iy]) as usize] = [ix as f64 * lx, iy as f64 * ly];
             }
         }
+        self.any_shift = self.shifts.iter().flatten().any(|&x| x != 0.0);
     }
 
     /// The periodic shift of pair p.
+    #[inline]
     pub(crate) fn shift(&self, p: usize) -> [f64; 2] {
+        if !self.any_shift {
+            // What the table holds then: an open domain's pairs all have image (0, 0).
+            return [0.0; 2];
+        }
         self.shifts[image_code(self.img[p]) as usize]
     }
 

@@ -580,24 +580,27 @@ impl World {
         // r_a + r_b − limit·min(r_a, r_b) > |d|. It keeps a margin (1e-6 of |d|²) far above the
         // rounding of either form, so it passes every pair beyond the limit and the exact
         // ratio decides.
-        let beyond = |p: usize| {
-            let (i, j) = pairs.keys[p];
-            let (a, b) = (&kin[i as usize], &kin[j as usize]);
-            let s = pairs.shift(p);
-            let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
-            let t = a.r + b.r - limit * a.r.min(b.r);
-            t > 0.0 && t * t >= (dx * dx + dy * dy) * (1.0 - 1e-6) && ratio(p) > limit
+        // The first pair of `range` beyond the limit, in one loop the compiler inlines (as a
+        // closure per pair it was not: 2.9% of an open-plane test's instructions).
+        let first_in = |range: std::ops::Range<usize>| -> Option<usize> {
+            for p in range {
+                let (i, j) = pairs.keys[p];
+                let (a, b) = (&kin[i as usize], &kin[j as usize]);
+                let s = pairs.shift(p);
+                let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
+                let t = a.r + b.r - limit * a.r.min(b.r);
+                if t > 0.0 && t * t >= (dx * dx + dy * dy) * (1.0 - 1e-6) && ratio(p) > limit {
+                    return Some(p);
+                }
+            }
+            None
         };
         // Contiguous ranges, one per thread, each scanned in order: the first pair of the
         // first range that has one is the first in pair order.
         let tasks = if self.use_parallel() { rayon::current_num_threads() } else { 1 };
         let len = pairs.len();
         let range = |t: usize| t * len / tasks..(t + 1) * len / tasks;
-        let first = if tasks > 1 {
-            (0..tasks).into_par_iter().filter_map(|t| range(t).find(|&p| beyond(p))).min()
-        } else {
-            (0..len).find(|&p| beyond(p))
-        };
+        let first = if tasks > 1 { (0..tasks).into_par_iter().filter_map(|t| first_in(range(t))).min() } else { first_in(0..len) };
         match first {
             None => Ok(()),
             Some(p) => {
