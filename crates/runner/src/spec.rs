@@ -271,28 +271,28 @@ impl JobSpec {
     /// A sample read from a radii CSV counts by its contents (the radii, stored inline), not
     /// by the file's name or path ([`SampleSpec::identity_value`]).
     pub fn identity(&self) -> String {
-        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
-        if let serde_json::Value::Object(m) = &mut v {
-            m.remove("id");
-            m.remove("remarks");
-            m.remove("params");
-            m.insert("sample".into(), self.sample.identity_value());
-        }
-        crate::identity::hash_hex(&v, JOB_ID_LEN)
+        crate::identity::hash_hex(&self.identity_json(&[]), JOB_ID_LEN)
     }
 
-    /// What decides the job's results: its identity without the test label. Two jobs with
-    /// equal run keys give the same results bit for bit (the engine is deterministic), so a
-    /// campaign that has them runs the same test twice ([`crate::Campaign::repeats`]).
+    /// What decides the job's results: its identity without its labels (the test and the
+    /// load path's name; the stages are in the spec). Two jobs with equal run keys give the
+    /// same results bit for bit (the engine is deterministic), so a campaign that has them
+    /// runs the same test twice ([`crate::Campaign::repeats`]).
     pub fn run_key(&self) -> String {
+        crate::identity::hash_hex(&self.identity_json(&["test", "load_path"]), 16)
+    }
+
+    /// The spec as hashed: without `id`, `remarks`, `params` and the fields `also` names, the
+    /// sample by its contents.
+    fn identity_json(&self, also: &[&str]) -> serde_json::Value {
         let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
         if let serde_json::Value::Object(m) = &mut v {
-            for k in ["id", "remarks", "params", "test"] {
-                m.remove(k);
+            for k in ["id", "remarks", "params"].iter().chain(also) {
+                m.remove(*k);
             }
             m.insert("sample".into(), self.sample.identity_value());
         }
-        crate::identity::hash_hex(&v, 16)
+        v
     }
 
     /// The friction the job's sample is compacted with: the shared sample's, else the job's.

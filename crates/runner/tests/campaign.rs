@@ -143,7 +143,7 @@ fn one_job(extra_job: &str) -> Campaign {
 }
 
 #[test]
-fn a_job_that_differs_only_in_its_test_label_is_named_as_a_repeat() {
+fn a_job_that_differs_only_in_its_labels_is_named_as_a_repeat() {
     let rows = |second: &str| {
         parse(&format!(
             "{BASE}\n[[job]]\ntest = \"a\"\nload_path = \"pure-shear\"\n[[job]]\ntest = \"b\"\nload_path = \"biaxial\"\n\
@@ -161,6 +161,10 @@ fn a_job_that_differs_only_in_its_test_label_is_named_as_a_repeat() {
     for other in ["sample_seed = 8", "mu = 0.25", "dt_fraction = 0.1"] {
         assert!(rows(other).repeats().is_empty(), "{other}");
     }
+    // The same stages under another load path's name are the same test.
+    let renamed = BASE.replace("[load_paths.biaxial]", "[load_paths.shear-again]\nstages = [\n  { name = \"shear\", strain_rate = { e12 = 1e-6 }, servo = { mean = \"sigma_n\" }, end = { eps_t = 0.1 } },\n]\n\n[load_paths.biaxial]");
+    let c = parse(&format!("{renamed}\n[[job]]\ntest = \"a\"\nload_path = \"pure-shear\"\n[[job]]\ntest = \"d\"\nload_path = \"shear-again\"\n")).unwrap();
+    assert_eq!(c.repeats(), vec![(0, 1)]);
 }
 
 #[test]

@@ -154,18 +154,16 @@ impl Campaign {
     }
 
     /// Jobs that repeat an earlier job of the campaign: (earlier, later) indices into `jobs`
-    /// of jobs that differ only in their test label ([`JobSpec::run_key`]), so the later one
-    /// will give the earlier one's results bit for bit. Table 5.1's 1003 and 1011 are such a
-    /// pair when they share a sample seed.
+    /// of jobs that differ only in their labels ([`JobSpec::run_key`]), so the later one will
+    /// give the earlier one's results bit for bit. Table 5.1's 1003 and 1011 are such a pair
+    /// when they share a sample seed.
     pub fn repeats(&self) -> Vec<(usize, usize)> {
         let mut first = std::collections::HashMap::new();
         let mut out = Vec::new();
         for (k, j) in self.jobs.iter().enumerate() {
-            match first.entry(j.run_key()) {
-                std::collections::hash_map::Entry::Occupied(e) => out.push((*e.get(), k)),
-                std::collections::hash_map::Entry::Vacant(e) => {
-                    e.insert(k);
-                }
+            let a = *first.entry(j.run_key()).or_insert(k);
+            if a != k {
+                out.push((a, k));
             }
         }
         out
