@@ -1,17 +1,19 @@
 #!/usr/bin/env bash
 # The engine's goal table: disc-cycles/s of dense thesis-like periodic samples of 1e3 to 1e6
 # discs on 1 and 2 threads, medians of ROUNDS interleaved rounds, beside the goals; the time
-# per phase of the cycle on 1 and 2 threads; memory at 1e6 discs; and the check that a run
+# per phase of the cycle on 1 and 2 threads; two threads against one alternated inside one
+# process (examples/cycles), at 1e5 and 1e6 discs; memory at 1e6 discs; and the check that a run
 # of 1e5 discs (shaken, so that contacts slide and the neighbour list rebuilds) ends in the
 # same bits on 1, 2 and 3 threads.
 #
-# Usage: scripts/bench.sh [ROUNDS]                       (default 3 rounds; about 4–7 minutes)
+# Usage: scripts/bench.sh [ROUNDS]                       (default 3 rounds; about 5–8 minutes)
 #        BASELINE=/path/to/other/disco scripts/bench.sh  (adds that build's rates, timed in the
 #                                                         same rounds, and the ratio)
 # The machine's load is printed: on a shared machine, compare builds in one run (BASELINE).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p disco
+cargo build --release -q -p disco-dem --example cycles
 rounds=${1:-3}
 exec python3 - "$rounds" "${BASELINE:-}" <<'PY'
 import json, os, statistics, subprocess, sys
@@ -78,6 +80,16 @@ for n, c in [(100000, 400), (1000000, 40)]:
         p = bench(new, n, t, c, "--phases")["phases"]
         print(f"{n:>8} discs {t} thread(s): forces {p['forces_ms']:.3f}  integrate {p['integrate_ms']:.3f}  "
               f"checks {p['checks_ms']:.3f}  rebuild {p['rebuild_ms']:.3f}")
+
+# One and two threads alternated inside one process on copies of one state, 9 rounds: the two
+# runs of a round are a fraction of a second apart, so the host's swings enter a ratio less
+# than between the processes above.
+print("\ntwo threads against one, alternated in one process (examples/cycles N C 1,2, 9 rounds):")
+for n, c in [(100000, 500), (1000000, 60)]:
+    out = subprocess.run(["./target/release/examples/cycles", str(n), str(c), "1,2"], check=True, capture_output=True, text=True,
+                         env={**os.environ, "DISCO_ROUNDS": "9"}).stdout
+    lines = [l for l in out.splitlines() if l.startswith("2 threads") or l.startswith("state digests")]
+    print(f"{n:>8} discs: " + "; ".join(lines))
 
 digests = {t: bench(new, 100000, t, 300, "--shake", "100") for t in (1, 2, 3)}
 same = len({d["state_digest"] for d in digests.values()}) == 1
