@@ -21,10 +21,11 @@
 //! - T threads, in one parallel region: blocks are worked in contiguous *runs*, each by one
 //!   thread in order (forces(b) then finish(b)). The first thread to start takes all blocks;
 //!   each thread that joins takes the later half, by estimated cost, of the costliest run
-//!   left (so a thread whose core was busy and starts late still gets half of what is left).
+//!   left (so a thread whose core was busy and starts late still gets half of what is left),
+//!   and so does a thread that has ended its run (so a core that runs slower gets less).
 //!   A thread defers finish(b) when a source of b lies before its run (another thread may
 //!   still be computing it, or reading b's discs); a deferred block is finished by whichever
-//!   thread, after its run, finds every block from b's earliest source to b with its forces,
+//!   thread, after its runs, finds every block from b's earliest source to b with its forces,
 //!   and claims it. The thread that sets the last force flag sees every flag, so every
 //!   block is finished before the threads are joined. The sums are the same as with one
 //!   thread, bit for bit, whatever the cuts and whoever finishes.
@@ -126,20 +127,23 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
     (0..tasks).into_par_iter().for_each(|_| {
         // A thread that starts takes the costlier half of what is left of the largest run;
         // the first takes all. A late thread (its core was busy) thus still takes half the
-        // work left, and any cut gives the same sums.
-        let Some(run) = sched.take(&cost) else { return };
-        while let Some((b, first)) = sched.next(run) {
-            // SAFETY: block b belongs to this run alone. Its pairs read discs of blocks ≥ b:
-            // those of this run are not finished yet (a run goes in order), and those of
-            // later runs have b as a source, so they are deferred until b has its forces.
-            unsafe { s.forces::<DAMP, FRIC, PERIODIC>(b) };
-            if src[b] as usize >= first {
-                // SAFETY: every source of b lies in this run, at or before b: done.
-                keep(b, unsafe { s.finish::<GRAV>(b) });
-                sched.forced[b].store(true, Ordering::SeqCst);
-            } else {
-                sched.deferred[b].store(true, Ordering::SeqCst);
-                sched.forced[b].store(true, Ordering::SeqCst);
+        // work left; a thread that ends its run takes half of what another has left, so a
+        // core that runs slower (a busy neighbour on the host) gets less. Any cut gives the
+        // same sums.
+        while let Some(run) = sched.take(&cost) {
+            while let Some((b, first)) = sched.next(run) {
+                // SAFETY: block b belongs to this run alone. Its pairs read discs of blocks ≥ b:
+                // those of this run are not finished yet (a run goes in order), and those of
+                // later runs have b as a source, so they are deferred until b has its forces.
+                unsafe { s.forces::<DAMP, FRIC, PERIODIC>(b) };
+                if src[b] as usize >= first {
+                    // SAFETY: every source of b lies in this run, at or before b: done.
+                    keep(b, unsafe { s.finish::<GRAV>(b) });
+                    sched.forced[b].store(true, Ordering::SeqCst);
+                } else {
+                    sched.deferred[b].store(true, Ordering::SeqCst);
+                    sched.forced[b].store(true, Ordering::SeqCst);
+                }
             }
         }
         // The thread that sets the last force flag sees every flag set here (SeqCst), so
