@@ -85,11 +85,13 @@ for n, c in [(100000, 400), (1000000, 40)]:
 # runs of a round are a fraction of a second apart, so the host's swings enter a ratio less
 # than between the processes above.
 print("\ntwo threads against one, alternated in one process (examples/cycles N C 1,2, 9 rounds):")
+alternated_same = True
 for n, c in [(100000, 500), (1000000, 60)]:
     out = subprocess.run(["./target/release/examples/cycles", str(n), str(c), "1,2"], check=True, capture_output=True, text=True,
                          env={**os.environ, "DISCO_ROUNDS": "9"}).stdout
     lines = [l for l in out.splitlines() if l.startswith("2 threads") or l.startswith("state digests")]
     print(f"{n:>8} discs: " + "; ".join(lines))
+    alternated_same &= any(l.startswith("state digests equal") for l in lines)
 
 digests = {t: bench(new, 100000, t, 300, "--shake", "100") for t in (1, 2, 3)}
 same = len({d["state_digest"] for d in digests.values()}) == 1
@@ -97,5 +99,5 @@ rebuilds = digests[1]["neighbor_rebuilds"]
 print(f"\n1e5 discs shaken, 300 cycles ({rebuilds} neighbour rebuilds): state digests on 1, 2, 3 threads "
       f"{' '.join(d['state_digest'] for d in digests.values())}: {'bit-identical' if same else 'DIFFERENT'}")
 print(f"load average after: {load()}")
-sys.exit(0 if same else 1)
+sys.exit(0 if same and alternated_same else 1)
 PY
