@@ -524,6 +524,38 @@ fn a_checkpointed_and_resumed_test_is_bit_identical() {
     }
 }
 
+/// A test of stage A, continued with stages [A, B] after its end (through a serialised copy,
+/// as the runner stores it), is the test of [A, B] bit for bit; other stages are refused.
+#[test]
+fn a_test_continued_with_more_stages_is_the_test_made_with_them() {
+    let s = shared().clone();
+    let l = loading(&s.world, 1000);
+    let rate = 1e-6 / s.world.params().dt;
+    let stages = vec![pure_shear(SIGMA_N, rate, 0.004, &l), servo_to(SIGMA_N, SIGMA_N, 500, 0.01, 0.5, &l)];
+    let mut whole = TestRun::new(s.world.clone(), s.apparatus.clone(), stages.clone(), vec![]).unwrap();
+    let all = run_all(&mut whole);
+    let mut first = TestRun::new(s.world, s.apparatus, stages[..1].to_vec(), vec![]).unwrap();
+    let mut m = run_all(&mut first);
+    assert!(m.len() >= 3 && all.len() > m.len(), "{} and {} extracts", m.len(), all.len());
+    let mut wrong = first.clone();
+    let e = wrong.continue_with(vec![stages[1].clone()]).unwrap_err();
+    assert!(e.to_string().contains("first 1 are the ones it ran"), "{e}");
+    let mut next: TestRun = postcard::from_bytes(&postcard::to_allocvec(&first).unwrap()).unwrap();
+    next.continue_with(stages.clone()).unwrap();
+    assert_eq!(next.finished(), None);
+    m.extend(run_all(&mut next));
+    assert_eq!(m, all, "extracts differ");
+    assert_eq!(next.world.discs().kin, whole.world.discs().kin);
+    // Given only the stages it ran, a finished test stays finished.
+    let mut again = first.clone();
+    again.continue_with(stages[..1].to_vec()).unwrap();
+    assert_eq!(again.advance(10).unwrap(), Event::Finished(test::FinishReason::Completed));
+    // In the middle of a stage it cannot go on with others.
+    let mut mid = TestRun::new(whole.world.clone(), whole.apparatus.clone(), stages[..1].to_vec(), vec![]).unwrap();
+    mid.advance(10).unwrap();
+    assert!(mid.continue_with(stages.clone()).is_err());
+}
+
 #[test]
 fn bad_stage_settings_are_refused() {
     let s = shared();

@@ -82,11 +82,13 @@ fn check_lists_all_sixteen_tests_of_table_5_1() {
             assert!(r.get(k).is_some(), "missing {k}");
         }
     }
-    // 1003 and 1011 have the same parameters and sample: the check says 1011 repeats 1003.
+    // 1003 and 1011 have the same parameters and sample: the check says 1011 repeats 1003. And
+    // 1017's first stage is 1003's test: the check says they run it once.
     let err = String::from_utf8_lossy(&out.stderr);
     let notes: Vec<&str> = err.lines().filter(|l| l.starts_with("note: ")).collect();
-    assert_eq!(notes.len(), 1, "{err}");
+    assert_eq!(notes.len(), 2, "{err}");
     assert!(notes[0].contains("test 1011") && notes[0].contains("of test 1003"), "{err}");
+    assert!(notes[1].contains("test 1003 (job") && notes[1].contains("test 1017 (job") && notes[1].contains("(`shear`)"), "{err}");
 }
 
 #[test]

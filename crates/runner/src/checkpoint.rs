@@ -22,8 +22,10 @@ const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// its friction stages (a `Saved` enum, not the loading state). 6: the strain gauge keeps every
 /// disc's centre at its increment's start (arrivals on the boundary are counted from there), so
 /// a run checkpointed under 5 restarts rather than resume with the other strain measure.
-/// 7: the active control holds strain tracking's correction (`track_cycles`).
-const VERSION: u32 = 7;
+/// 7: the active control holds strain tracking's correction (`track_cycles`). 8: the loading
+/// state holds what a job's shared stages sent (`execute/shared.rs`). Also part of the key of
+/// stored shared stages ([`crate::spec::JobSpec::prefix_key`]).
+pub const VERSION: u32 = 8;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;
 

@@ -237,6 +237,13 @@ pub struct JobSpec {
     /// The parameters the campaign set for this job (matrix and job rows), as given; for
     /// `check`/`export`. Not part of identity (their effect is in the fields above).
     pub params: BTreeMap<String, serde_json::Value>,
+    /// How many of the job's first stages another job of its campaign runs too, with the same
+    /// sample and settings ([`JobSpec::prefix_key`] equal): those stages are run once, by
+    /// whichever job gets there first, and the other takes their results and state
+    /// (`execute/shared.rs`). Set by the campaign, which knows all its jobs; not part of any
+    /// identity, and left out of the stored JSON when `None`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shared_stages: Option<usize>,
 }
 
 /// Version of the prepared sample the executor stores: part of the sample key, so a database
@@ -282,12 +289,29 @@ impl JobSpec {
         crate::identity::hash_hex(&self.identity_json(&["test", "load_path"]), 16)
     }
 
-    /// The spec as hashed: without `id`, `remarks`, `params` and the fields `also` names, the
-    /// sample by its contents.
+    /// Key of the job's state and results at the end of its first `k` stages (`samples.key`,
+    /// like a prepared sample's): its run key with only those stages, so two jobs whose tests
+    /// begin with the same stages, on the same sample with the same settings, have the same
+    /// key up to there. The checkpoint format is in it, because the stored state is a
+    /// checkpoint's.
+    pub fn prefix_key(&self, k: usize) -> String {
+        let mut v = self.identity_json(&["test", "load_path"]);
+        if let serde_json::Value::Object(m) = &mut v {
+            m.insert("stages".into(), serde_json::to_value(&self.stages[..k.min(self.stages.len())]).unwrap_or_default());
+        }
+        format!(
+            "stages-{}-{k}-v{SAMPLE_FORMAT}.{}",
+            crate::identity::hash_hex(&v, 16),
+            crate::checkpoint::VERSION
+        )
+    }
+
+    /// The spec as hashed: without `id`, `remarks`, `params`, `shared_stages` and the fields
+    /// `also` names, the sample by its contents.
     fn identity_json(&self, also: &[&str]) -> serde_json::Value {
         let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
         if let serde_json::Value::Object(m) = &mut v {
-            for k in ["id", "remarks", "params"].iter().chain(also) {
+            for k in ["id", "remarks", "params", "shared_stages"].iter().chain(also) {
                 m.remove(*k);
             }
             m.insert("sample".into(), self.sample.identity_value());

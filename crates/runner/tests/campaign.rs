@@ -167,6 +167,43 @@ fn a_job_that_differs_only_in_its_labels_is_named_as_a_repeat() {
     assert_eq!(c.repeats(), vec![(0, 1)]);
 }
 
+/// A job's shared stages are the most first stages it has in common with another job, kept
+/// where another job shares as many (they are stored at that one stage end); a repeat shares
+/// all of them.
+#[test]
+fn jobs_that_begin_with_the_same_stages_share_them_where_another_shares_as_many() {
+    let stage = |n: &str, eps: f64| format!("{{ name = \"{n}\", strain_rate = {{ e12 = 1e-6 }}, servo = {{ mean = \"sigma_n\" }}, end = {{ eps_t = {eps} }} }}");
+    let (a, b, c, d) = (stage("a", 0.02), stage("b", 0.04), stage("c", 0.06), stage("d", 0.05));
+    let paths = format!(
+        "[load_paths.ab]\nstages = [{a}, {b}]\n[load_paths.abc]\nstages = [{a}, {b}, {c}]\n[load_paths.ad]\nstages = [{a}, {d}]\n\
+         [load_paths.a-shorter]\nstages = [{}]\n",
+        stage("a", 0.01)
+    );
+    let jobs = |rows: &[(&str, &str)]| {
+        let rows: String = rows.iter().map(|(t, p)| format!("[[job]]\ntest = \"{t}\"\nload_path = \"{p}\"\n")).collect();
+        parse(&format!("{BASE}\n{paths}\n{rows}")).unwrap()
+    };
+    let c = jobs(&[("1", "ab"), ("2", "abc"), ("3", "ad"), ("4", "a-shorter"), ("5", "pure-shear")]);
+    let shared: Vec<Option<usize>> = c.jobs.iter().map(|j| j.shared_stages).collect();
+    assert_eq!(shared, [Some(2), Some(2), None, None, None]);
+    assert_eq!(c.jobs[0].prefix_key(2), c.jobs[1].prefix_key(2));
+    assert_ne!(c.jobs[0].prefix_key(2), c.jobs[1].prefix_key(3));
+    let notes = c.repeat_notes();
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(notes[0].starts_with("test 1 (job ") && notes[0].contains("test 2 (job ") && notes[0].contains("(`a`, `b`)"), "{}", notes[0]);
+    // Another friction is another run: nothing shared.
+    let c = parse(&format!("{BASE}\n{paths}\n[[job]]\ntest = \"1\"\nload_path = \"ab\"\n[[job]]\ntest = \"2\"\nload_path = \"abc\"\nmu = 0.3\n")).unwrap();
+    assert!(c.jobs.iter().all(|j| j.shared_stages.is_none()));
+    // A repeat shares all its stages, and the note says it is a repeat, not a shared start.
+    let c = jobs(&[("1", "ab"), ("2", "ab")]);
+    assert_eq!(c.jobs.iter().map(|j| j.shared_stages).collect::<Vec<_>>(), [Some(2), Some(2)]);
+    let notes = c.repeat_notes();
+    assert_eq!(notes.len(), 1, "{notes:?}");
+    assert!(notes[0].contains("repeats its results") && notes[0].contains("run once"), "{}", notes[0]);
+    // The id does not depend on what the campaign shares.
+    assert_eq!(jobs(&[("1", "ab")]).jobs[0].id, c.jobs[0].id);
+}
+
 #[test]
 fn number_spelling_does_not_change_identity_but_values_do() {
     let a = one_job("mu = 0.1");

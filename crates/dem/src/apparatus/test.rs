@@ -465,6 +465,46 @@ impl TestRun {
         }
     }
 
+    /// Go on with `stages` after the stages run so far, which must be their first ones, stage
+    /// for stage. The test must be between two stages: its last `advance` returned the
+    /// [`Event::StageDone`] of stage k − 1 (or the `Finished` after it). It then continues at
+    /// stage k of `stages` exactly as a test made with `stages` would, because nothing of a
+    /// stage's run depends on the stages after it (the next stage begins at the next
+    /// `advance`). A test that became dynamic stays finished, and so does one given no stage
+    /// beyond those it ran. This is how a job whose stages begin with another job's starts
+    /// from that job's state at their end (the runner's shared stages).
+    pub fn continue_with(&mut self, stages: Vec<Stage>) -> Result<(), DemError> {
+        let between = self.active.is_none()
+            && self.phase == Phase::Running
+            && self.pending.iter().all(|e| matches!(e, Event::Finished(_)));
+        let done = match self.finished {
+            Some(FinishReason::Dynamic { stage }) => stage + 1,
+            _ => self.stage.min(self.stages.len()),
+        };
+        if !between || done == 0 || done > stages.len() || self.stages[..done] != stages[..done] {
+            return Err(DemError::InvalidSetting(format!(
+                "a test can go on only between two stages, with stages whose first {done} are the ones it ran \
+                 (it is {}at a stage's end; {} stages given)",
+                if between && done > 0 { "" } else { "not " },
+                stages.len()
+            )));
+        }
+        match self.finished {
+            Some(FinishReason::Dynamic { .. }) => self.stage = stages.len(),
+            _ if done < stages.len() => {
+                self.finished = None;
+                self.pending.clear();
+                self.stage = done;
+            }
+            _ => {
+                self.finished = Some(FinishReason::Completed);
+                self.stage = done;
+            }
+        }
+        self.stages = stages;
+        Ok(())
+    }
+
     /// End the running stage now because its end condition `k` — an
     /// [`EndCondition::External`] — was judged met by the caller on data the test does not
     /// compute itself (e.g. a steady state that involves the full force-anisotropy analysis).

@@ -201,6 +201,39 @@ pub fn sql_ints(db: &Path, q: &str) -> Vec<i64> {
     })
 }
 
+/// The rows a query returns, each as its columns' values joined by `|`, exactly: reals by
+/// their bits, blobs in hex.
+pub fn sql_rows(db: &Path, q: &str) -> Vec<String> {
+    rt().block_on(async {
+        use sqlx::{Connection, Row, ValueRef};
+        let mut c = sqlx::SqliteConnection::connect(&format!("sqlite://{}?mode=ro", db.display())).await.unwrap();
+        let rows = sqlx::query(sqlx::AssertSqlSafe(q.to_string())).fetch_all(&mut c).await.unwrap();
+        let out = rows
+            .iter()
+            .map(|r| {
+                (0..r.len())
+                    .map(|k| {
+                        if r.try_get_raw(k).unwrap().is_null() {
+                            "null".to_string()
+                        } else if let Ok(v) = r.try_get::<i64, _>(k) {
+                            v.to_string()
+                        } else if let Ok(v) = r.try_get::<f64, _>(k) {
+                            format!("{:#x}", v.to_bits())
+                        } else if let Ok(v) = r.try_get::<String, _>(k) {
+                            v
+                        } else {
+                            r.try_get::<Vec<u8>, _>(k).unwrap().iter().map(|b| format!("{b:02x}")).collect()
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join("|")
+            })
+            .collect();
+        c.close().await.unwrap();
+        out
+    })
+}
+
 pub fn integrity_ok(db: &Path) -> bool {
     rt().block_on(async {
         use sqlx::Connection;

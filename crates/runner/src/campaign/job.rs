@@ -187,6 +187,7 @@ pub(super) fn build_job(
         numerics,
         steady,
         params,
+        shared_stages: None,
     };
     spec.id = spec.identity();
     let sites = JobSites {

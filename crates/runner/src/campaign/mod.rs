@@ -37,6 +37,26 @@ use crate::executor::Executor;
 use crate::spec::{Fidelity, JobSpec};
 use crate::table::Table;
 
+/// Set each job's [`JobSpec::shared_stages`]: the most first stages it has in common with
+/// another job of the campaign (equal [`JobSpec::prefix_key`]), kept only where another job
+/// shares that many too, because the stages are stored at that one stage end. (Of jobs with
+/// stages [a, b], [a, b, c] and [a, d], the first two share two stages and the third runs
+/// alone.)
+fn share_stages(jobs: &mut [JobSpec]) {
+    let keys: Vec<Vec<String>> = jobs.iter().map(|j| (1..=j.stages.len()).map(|k| j.prefix_key(k)).collect()).collect();
+    let mut count = std::collections::HashMap::<&str, usize>::new();
+    for k in keys.iter().flatten() {
+        *count.entry(k.as_str()).or_default() += 1;
+    }
+    let deepest: Vec<Option<&str>> = keys.iter().map(|ks| ks.iter().rfind(|k| count[k.as_str()] > 1).map(|k| k.as_str())).collect();
+    for (k, j) in jobs.iter_mut().enumerate() {
+        let Some(key) = deepest[k] else { continue };
+        if deepest.iter().enumerate().any(|(o, d)| o != k && *d == Some(key)) {
+            j.shared_stages = keys[k].iter().position(|x| x == key).map(|i| i + 1);
+        }
+    }
+}
+
 /// A parsed, expanded campaign.
 #[derive(Debug, Clone)]
 pub struct Campaign {
@@ -116,6 +136,7 @@ impl Campaign {
                 sites.push(site);
             }
         }
+        share_stages(&mut jobs);
         Ok(Campaign {
             name: raw.campaign.name.into_inner(),
             description: raw.campaign.description,
@@ -169,23 +190,51 @@ impl Campaign {
         out
     }
 
-    /// One line per [`Campaign::repeats`] pair, for the commands to print.
+    /// One line per [`Campaign::repeats`] pair, then one per group of jobs that share their
+    /// first stages ([`JobSpec::shared_stages`]) without repeating each other, for the
+    /// commands to print.
     pub fn repeat_notes(&self) -> Vec<String> {
         let name = |j: &JobSpec| match &j.test {
             Some(t) => format!("test {t} (job {})", j.id),
             None => format!("job {}", j.id),
         };
-        self.repeats()
-            .into_iter()
-            .map(|(a, b)| {
+        let repeats = self.repeats();
+        let mut notes: Vec<String> = repeats
+            .iter()
+            .map(|&(a, b)| {
                 format!(
-                    "{} has the sample and settings of {}: it will repeat its results bit for bit (the engine is deterministic); \
-                     give it its own `sample_seed` for another realization",
+                    "{} has the sample and settings of {}: it repeats its results bit for bit (the engine is deterministic), \
+                     so it is run once and the results are copied; give it its own `sample_seed` for another realization",
                     name(&self.jobs[b]),
                     name(&self.jobs[a])
                 )
             })
-            .collect()
+            .collect();
+        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+        for (k, j) in self.jobs.iter().enumerate() {
+            let Some(n) = j.shared_stages else { continue };
+            if repeats.iter().any(|&(_, b)| b == k) {
+                continue;
+            }
+            let key = j.prefix_key(n);
+            match groups.iter_mut().find(|g| g.0 == key) {
+                Some(g) => g.1.push(k),
+                None => groups.push((key, vec![k])),
+            }
+        }
+        for (_, members) in groups.into_iter().filter(|(_, m)| m.len() > 1) {
+            let n = self.jobs[members[0]].shared_stages.unwrap_or(0);
+            let stages: Vec<String> = self.jobs[members[0]].stages[..n].iter().map(|s| format!("`{}`", s.name)).collect();
+            let who: Vec<String> = members.iter().map(|&k| name(&self.jobs[k])).collect();
+            notes.push(format!(
+                "{} begin with the same {} ({}) on the same sample with the same settings: {} run once and the results copied",
+                who.join(", "),
+                if n == 1 { "stage" } else { "stages" },
+                stages.join(", "),
+                if n == 1 { "it is" } else { "they are" },
+            ));
+        }
+        notes
     }
 
     /// `disco check` rows: `job`, `test`, `load_path`, `mu`, `kn_r`, then every other

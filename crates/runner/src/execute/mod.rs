@@ -19,6 +19,9 @@
 //! [`Compacting`], or its friction stages, a [`Finishing`], in progress), so a kill during it
 //! loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
 //!
+//! Stages that a job shares with others of its campaign (the same sample, settings and first
+//! stages) are run once and taken by the others with their state: [`shared`].
+//!
 //! Progress (`disco status`): phase `preparing` counts the preparation's cycles (its total is
 //! not known in advance: stages end on conditions), phase `loading` counts the test's cycles
 //! from its start against the estimate of its stages.
@@ -44,6 +47,9 @@ use crate::numerics::{self, FRAC_RATES};
 use crate::snapshot::{self, Snapshot};
 use crate::spec::{JobSpec, SAMPLE_FORMAT, StageSpec};
 use crate::summary::summarise;
+
+mod shared;
+use shared::Sent;
 
 /// Cycles per slice between checks of `should_stop`/`wants_checkpoint`, for 1000 discs or
 /// fewer; larger samples take slices of [`SLICE_DISC_CYCLES`] disc-cycles (~0.1–0.2 s), so a
@@ -77,6 +83,34 @@ struct State {
     stage_start: u64,
     /// Best estimate of the job's total cycles.
     cycles_total: u64,
+    /// What the job sent through its sink since its loading started, while it runs stages it
+    /// shares with other jobs (`Some`), for them to send again ([`shared`]).
+    sent: Option<Vec<Sent>>,
+}
+
+impl State {
+    /// Send `item` through `sink`, and record it while the job runs shared stages.
+    fn send(&mut self, sink: &mut dyn JobSink, item: Sent) -> Result<(), JobError> {
+        match &mut self.sent {
+            Some(log) => {
+                item.clone().send(sink)?;
+                log.push(item);
+                Ok(())
+            }
+            None => item.send(sink),
+        }
+    }
+
+    /// Send a snapshot (recorded encoded, as the database stores it).
+    fn send_snapshot(&mut self, sink: &mut dyn JobSink, s: Snapshot) {
+        match &mut self.sent {
+            Some(log) => {
+                log.push(Sent::Snapshot { cycle: s.cycle, stage: s.stage, data: s.encode() });
+                sink.snapshot(s);
+            }
+            None => sink.snapshot(s),
+        }
+    }
 }
 
 /// A checkpoint's payload: the preparation of the job's sample in progress (its frictionless
@@ -219,15 +253,19 @@ fn frictionless_key(spec: &sample::SampleSpec) -> String {
     format!("frictionless-{}-v{SAMPLE_FORMAT}", crate::identity::hash_hex(&spec.frictionless_key(), 16))
 }
 
-/// The prepared-sample keys [`prepared_sample`] takes for `job` (the frictionless part, then
-/// the job's sample), known before it runs: the claim order keeps a worker off a job whose
-/// sample another worker of the process is still making (`queue::claim`). A sample this
-/// executor would refuse yields its [`JobSpec::sample_key`] alone.
+/// The prepared-sample keys `job` takes, in order (the frictionless part and the job's sample
+/// [`prepared_sample`] takes, then its shared stages if it has any), known before it runs:
+/// the claim order keeps a worker off a job whose sample another worker of the process is
+/// still making (`queue::claim`). A sample this executor would refuse yields its
+/// [`JobSpec::sample_key`] alone.
 pub fn sample_keys(job: &JobSpec) -> Vec<String> {
-    match sample_spec(job) {
+    let mut keys = match sample_spec(job) {
         Ok(spec) => vec![frictionless_key(&spec), job.sample_key()],
         Err(_) => vec![job.sample_key()],
-    }
+    };
+    // Then the stages it shares with other jobs, stored like a sample ([`shared`]).
+    keys.extend(job.shared_stages.map(|k| job.prefix_key(k)));
+    keys
 }
 
 /// Number of discs of `job`'s sample, if its size distribution resolves.
@@ -417,11 +455,15 @@ fn new_state(job: &JobSpec, sink: &mut dyn JobSink, resume: Option<Resume>) -> R
     world.set_cohesion(job.material.cohesion);
     world.set_contact_damping(job.material.beta.unwrap_or(0.0));
     let stages = stages_for(job, &mut world)?;
-    // The loading's expected cycles (the claim order's estimate, one rule for both).
-    let cycles_total = (crate::plan::loading_cycles(job).round() as u64).max(1);
     let start = world.cycle();
     let run = TestRun::new(world, apparatus, stages, vec![]).map_err(fatal)?;
-    Ok(State { run, extracts: Vec::new(), load_start: start, stage_start: start, cycles_total: start + cycles_total })
+    Ok(State { run, extracts: Vec::new(), load_start: start, stage_start: start, cycles_total: expected_end(job, start), sent: None })
+}
+
+/// The cycle the loading is expected to end at, from its start: the claim order's estimate
+/// of its cycles ([`crate::plan::loading_cycles`], one rule for both).
+fn expected_end(job: &JobSpec, start: u64) -> u64 {
+    start + (crate::plan::loading_cycles(job).round() as u64).max(1)
 }
 
 /// Density and mean diameter of a scene's discs (for the inertial number).
@@ -554,6 +596,115 @@ fn reason_text(run: &TestRun, stage: usize, r: EndReason) -> String {
     }
 }
 
+/// Run the test's stages to its end, or (`until` = k) to the end of its stage k − 1: the
+/// loading's loop, in slices between which it checkpoints, sending every extract, snapshot
+/// and stage event through `sink` ([`State::send`]).
+fn run_stages(
+    job: &JobSpec,
+    st: &mut State,
+    sink: &mut dyn JobSink,
+    bins: usize,
+    until: Option<usize>,
+    t0: std::time::Instant,
+) -> Result<(), JobError> {
+    let slice = slice_for(st.run.world.discs().len());
+    let n_stages = st.run.stages.len();
+    loop {
+        let cycle = st.run.cycle();
+        let k = st.run.stage.min(n_stages.saturating_sub(1));
+        sink.phase(Phase::Loading, &format!("{}/{n_stages} {}", k + 1, stage_name(&st.run, k)));
+        // With the phase (which resets the counts): a status never shows the loading without
+        // its total while the first slice runs (seconds on a loaded machine).
+        sink.progress(cycle - st.load_start, st.cycles_total.max(cycle) - st.load_start);
+        if sink.should_stop() {
+            sink.checkpoint(cycle, save(SavedRef::Loading(st))?)?;
+            return Err(JobError::Interrupted);
+        }
+        if sink.wants_checkpoint(cycle) {
+            sink.checkpoint(cycle, save(SavedRef::Loading(st))?)?;
+        }
+        // The engine names the cause and the (test's) cycle; the job's stage is said here.
+        let ev = st.run.advance(slice).map_err(|e| {
+            let k = st.run.stage;
+            fatal(format!(
+                "stage {} '{}', {} cycles into it: {e}",
+                k + 1,
+                stage_name(&st.run, k),
+                st.run.cycle().saturating_sub(st.stage_start)
+            ))
+        })?;
+        match ev {
+            Event::Progress => {}
+            Event::Extract(m) => {
+                let (e, h) = extract_row(&st.run, &m, bins);
+                st.extracts.push(e.clone());
+                st.send(sink, Sent::Extract(e, h))?;
+                if snapshot::due_at_extract(&job.extract.snapshots, &st.extracts) {
+                    let s = Snapshot::capture(&st.run, m.cycle, m.stage as u32);
+                    st.send_snapshot(sink, s);
+                }
+                // Steady state (the summary's rule over this stage's extracts so far), unless
+                // the test ended the stage at this extract itself.
+                let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
+                if let Some(k) = external
+                    && st.run.stage == m.stage
+                    && summarise(&st.extracts, &job.steady).phi_inf_deg.is_some()
+                {
+                    st.run.end_stage_external(k).map_err(fatal)?;
+                }
+            }
+            Event::StageDone { stage, reason } => {
+                let now = st.run.cycle();
+                if reason == EndReason::CycleLimit && job.stages.get(stage).is_some_and(|s| s.end.max_cycles.is_none()) {
+                    // The user gave no cap, so this is not an end they asked for.
+                    let eps = st.extracts.last().and_then(|e| e.eps_t).unwrap_or(f64::NAN);
+                    return Err(fatal(format!(
+                        "cycle {now}: stage '{}' ran into the cap of {DEFAULT_MAX_CYCLES} cycles (no `max_cycles` given) \
+                         before its end condition, at εt = {eps:.4}: the loading does not progress",
+                        stage_name(&st.run, stage)
+                    )));
+                }
+                // The state is still that of the stage's last extract.
+                if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
+                    let s = Snapshot::capture(&st.run, now, stage as u32);
+                    st.send_snapshot(sink, s);
+                }
+                if let EndReason::Dynamic { ratio } = reason {
+                    tracing::warn!(cycle = now, ratio, "test stopped: the sample became dynamic");
+                }
+                tracing::info!(stage, cycles = now - st.stage_start, wall_s = t0.elapsed().as_secs_f64(), "stage done");
+                let ended = StageEvent {
+                    index: stage as u32,
+                    name: stage_name(&st.run, stage),
+                    start_cycle: st.stage_start,
+                    end_cycle: Some(now),
+                    end_reason: Some(reason_text(&st.run, stage, reason)),
+                };
+                st.send(sink, Sent::Stage(ended))?;
+                st.stage_start = now;
+                if until == Some(stage + 1) {
+                    // The next stage (if the job has one) is the job's own: its start is sent
+                    // after the shared stages, by every job that has them.
+                    return Ok(());
+                }
+                if stage + 1 < st.run.stages.len() && !matches!(reason, EndReason::Dynamic { .. }) {
+                    let next = next_stage(st, stage + 1);
+                    st.send(sink, Sent::Stage(next))?;
+                }
+            }
+            Event::Finished(_) => return Ok(()),
+        }
+        let now = st.run.cycle();
+        st.cycles_total = st.cycles_total.max(now);
+        sink.progress(now - st.load_start, st.cycles_total - st.load_start);
+    }
+}
+
+/// The start of stage `k`, now.
+fn next_stage(st: &State, k: usize) -> StageEvent {
+    StageEvent { index: k as u32, name: stage_name(&st.run, k), start_cycle: st.run.cycle(), end_cycle: None, end_reason: None }
+}
+
 impl Executor for PhysicsExecutor {
     /// The job's settings against their stability ranges ([`stability`]) at the job's own
     /// time step, with the conversions `execute` uses; then the sample and the stages on a
@@ -662,100 +813,18 @@ impl Executor for PhysicsExecutor {
                 s
             }
         };
-        let slice = slice_for(st.run.world.discs().len());
-        let n_stages = st.run.stages.len();
         // Wall time of the loading alone (the sample is ready), for the job log.
         let (t0, c0) = (std::time::Instant::now(), st.run.cycle());
-        loop {
-            let cycle = st.run.cycle();
-            let k = st.run.stage.min(n_stages.saturating_sub(1));
-            sink.phase(Phase::Loading, &format!("{}/{n_stages} {}", k + 1, stage_name(&st.run, k)));
-            // With the phase (which resets the counts): a status never shows the loading without
-            // its total while the first slice runs (seconds on a loaded machine).
-            sink.progress(cycle - st.load_start, st.cycles_total.max(cycle) - st.load_start);
-            if sink.should_stop() {
-                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
-                return Err(JobError::Interrupted);
-            }
-            if sink.wants_checkpoint(cycle) {
-                sink.checkpoint(cycle, save(SavedRef::Loading(&st))?)?;
-            }
-            // The engine names the cause and the (test's) cycle; the job's stage is said here.
-            let ev = st.run.advance(slice).map_err(|e| {
-                let k = st.run.stage;
-                fatal(format!(
-                    "stage {} '{}', {} cycles into it: {e}",
-                    k + 1,
-                    stage_name(&st.run, k),
-                    st.run.cycle().saturating_sub(st.stage_start)
-                ))
-            })?;
-            match ev {
-                Event::Progress => {}
-                Event::Extract(m) => {
-                    let (e, h) = extract_row(&st.run, &m, bins);
-                    st.extracts.push(e.clone());
-                    sink.extract(e, h);
-                    if snapshot::due_at_extract(&job.extract.snapshots, &st.extracts) {
-                        sink.snapshot(Snapshot::capture(&st.run, m.cycle, m.stage as u32));
-                    }
-                    // Steady state (the summary's rule over this stage's extracts so far), unless
-                    // the test ended the stage at this extract itself.
-                    let external = st.run.stages.get(m.stage).and_then(|s| s.until.iter().position(|u| *u == EndCondition::External));
-                    if let Some(k) = external
-                        && st.run.stage == m.stage
-                        && summarise(&st.extracts, &job.steady).phi_inf_deg.is_some()
-                    {
-                        st.run.end_stage_external(k).map_err(fatal)?;
-                    }
-                }
-                Event::StageDone { stage, reason } => {
-                    let now = st.run.cycle();
-                    if reason == EndReason::CycleLimit && job.stages.get(stage).is_some_and(|s| s.end.max_cycles.is_none()) {
-                        // The user gave no cap, so this is not an end they asked for.
-                        let eps = st.extracts.last().and_then(|e| e.eps_t).unwrap_or(f64::NAN);
-                        return Err(fatal(format!(
-                            "cycle {now}: stage '{}' ran into the cap of {DEFAULT_MAX_CYCLES} cycles (no `max_cycles` given) \
-                             before its end condition, at εt = {eps:.4}: the loading does not progress",
-                            stage_name(&st.run, stage)
-                        )));
-                    }
-                    // The state is still that of the stage's last extract.
-                    if snapshot::due_at_stage_end(&job.extract.snapshots, &st.extracts, now) {
-                        sink.snapshot(Snapshot::capture(&st.run, now, stage as u32));
-                    }
-                    if let EndReason::Dynamic { ratio } = reason {
-                        tracing::warn!(cycle = now, ratio, "test stopped: the sample became dynamic");
-                    }
-                    tracing::info!(stage, cycles = now - st.stage_start, wall_s = t0.elapsed().as_secs_f64(), "stage done");
-                    sink.stage(StageEvent {
-                        index: stage as u32,
-                        name: stage_name(&st.run, stage),
-                        start_cycle: st.stage_start,
-                        end_cycle: Some(now),
-                        end_reason: Some(reason_text(&st.run, stage, reason)),
-                    });
-                    st.stage_start = now;
-                    if stage + 1 < st.run.stages.len() && !matches!(reason, EndReason::Dynamic { .. }) {
-                        sink.stage(StageEvent {
-                            index: stage as u32 + 1,
-                            name: stage_name(&st.run, stage + 1),
-                            start_cycle: now,
-                            end_cycle: None,
-                            end_reason: None,
-                        });
-                    }
-                }
-                Event::Finished(_) => break,
-            }
-            let now = st.run.cycle();
-            st.cycles_total = st.cycles_total.max(now);
-            sink.progress(now - st.load_start, st.cycles_total - st.load_start);
-        }
+        let taken = match job.shared_stages {
+            Some(k) => shared::run_or_take(job, &mut st, sink, bins, k, t0)?,
+            None => 0,
+        };
+        run_stages(job, &mut st, sink, bins, None, t0)?;
         let now = st.run.cycle();
         sink.progress(now - st.load_start, now - st.load_start);
-        // (Since this process took the job up, if it resumed one.)
-        tracing::info!(cycles = now - c0, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
+        // Cycles run since this process took the job up (if it resumed one), without those
+        // taken from another job's run of shared stages.
+        tracing::info!(cycles = now - c0 - taken, taken, wall_s = t0.elapsed().as_secs_f64(), "loading finished");
         Ok(summarise(&st.extracts, &job.steady))
     }
 }
