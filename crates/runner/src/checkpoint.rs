@@ -24,7 +24,7 @@ const MAGIC: &[u8; 8] = b"DISCOCKP";
 /// a run checkpointed under 5 restarts rather than resume with the other strain measure.
 /// 7: the active control holds strain tracking's correction (`track_cycles`). 8: the loading
 /// state holds what a job's shared stages sent (`execute/shared.rs`). Also part of the key of
-/// stored shared stages ([`crate::spec::JobSpec::prefix_key`]).
+/// stored shared stages, whose state is a checkpoint's.
 pub const VERSION: u32 = 8;
 /// How many checkpoints per job are kept (the newest).
 pub const KEEP: usize = 3;

@@ -289,21 +289,16 @@ impl JobSpec {
         crate::identity::hash_hex(&self.identity_json(&["test", "load_path"]), 16)
     }
 
-    /// Key of the job's state and results at the end of its first `k` stages (`samples.key`,
-    /// like a prepared sample's): its run key with only those stages, so two jobs whose tests
-    /// begin with the same stages, on the same sample with the same settings, have the same
-    /// key up to there. The checkpoint format is in it, because the stored state is a
-    /// checkpoint's.
+    /// What decides the job's state and results at the end of its first `k` stages: its run
+    /// key with only those stages, so two jobs whose tests begin with the same stages, on the
+    /// same sample with the same settings, have the same prefix key up to there (the
+    /// executor stores them under it: `execute/shared.rs`).
     pub fn prefix_key(&self, k: usize) -> String {
         let mut v = self.identity_json(&["test", "load_path"]);
         if let serde_json::Value::Object(m) = &mut v {
             m.insert("stages".into(), serde_json::to_value(&self.stages[..k.min(self.stages.len())]).unwrap_or_default());
         }
-        format!(
-            "stages-{}-{k}-v{SAMPLE_FORMAT}.{}",
-            crate::identity::hash_hex(&v, 16),
-            crate::checkpoint::VERSION
-        )
+        format!("{}-{k}", crate::identity::hash_hex(&v, 16))
     }
 
     /// The spec as hashed: without `id`, `remarks`, `params`, `shared_stages` and the fields

@@ -264,7 +264,7 @@ pub fn sample_keys(job: &JobSpec) -> Vec<String> {
         Err(_) => vec![job.sample_key()],
     };
     // Then the stages it shares with other jobs, stored like a sample ([`shared`]).
-    keys.extend(job.shared_stages.map(|k| job.prefix_key(k)));
+    keys.extend(job.shared_stages.map(|k| shared::store_key(job, k)));
     keys
 }
 

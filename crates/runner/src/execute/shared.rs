@@ -6,7 +6,7 @@
 //! stage is 1003's whole test. The campaign marks such jobs ([`JobSpec::shared_stages`]: k
 //! stages); the first of them to get there runs the k stages, records what it sends through
 //! its sink meanwhile ([`State::sent`]), and stores the record with its state at their end
-//! under [`JobSpec::prefix_key`], in the prepared-sample store. The others send the record
+//! under [`store_key`], in the prepared-sample store. The others send the record
 //! through their own sinks (as the jobs they are) and go on from the state with their own
 //! stages ([`TestRun::continue_with`]). So a job's rows are the same whether it ran its
 //! shared stages or took them, and it takes them only whole: a job interrupted within them
@@ -21,7 +21,13 @@ use super::{State, fatal, next_stage, run_stages};
 use crate::executor::{JobError, JobSink, Phase};
 use crate::results::{Extract, Histogram, StageEvent};
 use crate::snapshot::Snapshot;
-use crate::spec::JobSpec;
+use crate::spec::{JobSpec, SAMPLE_FORMAT};
+
+/// Where the first `k` stages of `job` are stored (`samples.key`): its prefix key with the
+/// formats of a prepared sample and of a checkpoint, whose state the stored stages hold.
+pub(super) fn store_key(job: &JobSpec, k: usize) -> String {
+    format!("stages-{}-v{SAMPLE_FORMAT}.{}", job.prefix_key(k), crate::checkpoint::VERSION)
+}
 
 /// One thing a job sent through its sink.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,7 +83,7 @@ pub(super) fn run_or_take(
         return Ok(0);
     }
     let c0 = st.run.cycle();
-    let key = job.prefix_key(k);
+    let key = store_key(job, k);
     // What `disco status` shows while another worker of the process runs them and this one waits.
     sink.phase(Phase::Loading, &format!("1–{k}/{} shared with other jobs", st.run.stages.len()));
     let made = std::cell::Cell::new(false);
@@ -125,7 +131,7 @@ fn take(job: &JobSpec, st: &mut State, sink: &mut dyn JobSink, k: usize, stored:
     if state.load_start != st.load_start {
         return Err(fatal(format!(
             "the stored shared stages `{}` start at cycle {}, the job's sample at {}",
-            job.prefix_key(k),
+            store_key(job, k),
             state.load_start,
             st.load_start
         )));
