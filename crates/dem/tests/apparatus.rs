@@ -556,6 +556,42 @@ fn a_test_continued_with_more_stages_is_the_test_made_with_them() {
     assert!(mid.continue_with(stages.clone()).is_err());
 }
 
+/// A test keeps the pair forces only in the passes whose forces it reads (refreshes,
+/// extracts, relaxation, stage ends by a cycle count): its extracts and state are bit for bit
+/// those of a test whose every pass keeps them. Extracts every 735 cycles (not a refresh's
+/// multiple), relaxation before them, and a stage that ends on 1234 cycles.
+#[test]
+fn a_test_keeps_the_pair_forces_exactly_where_it_reads_them() {
+    for relax in [None, Some(Relax { damping_factor: 10.0, tol: 0.05, max_cycles: 300 })] {
+        let s = shared().clone();
+        let mut l = loading(&s.world, 735);
+        l.relax = relax;
+        let rate = 1e-6 / s.world.params().dt;
+        let mut by_count = servo_to(SIGMA_N, SIGMA_N, 500, 0.01, 0.5, &l);
+        by_count.until = vec![EndCondition::Cycles(1234)];
+        let stages = vec![pure_shear(SIGMA_N, rate, 0.003, &l), by_count];
+        let mut kept = TestRun::new(s.world.clone(), s.apparatus.clone(), stages.clone(), vec![]).unwrap();
+        kept.world.keep_pair_forces(true);
+        let mut skipped = TestRun::new(s.world, s.apparatus, stages, vec![]).unwrap();
+        let (a, b) = (run_all(&mut kept), run_all(&mut skipped));
+        assert!(a.len() >= 4, "{} extracts", a.len());
+        assert_eq!(a, b, "extracts differ (relaxation {relax:?})");
+        assert_eq!(kept.world.discs().kin, skipped.world.discs().kin);
+        assert_eq!(kept.world.cycle(), skipped.world.cycle());
+    }
+}
+
+/// Reading the pair forces after a pass that did not keep them is a bug, caught in debug builds.
+#[test]
+#[cfg(debug_assertions)]
+#[should_panic(expected = "did not keep them")]
+fn reading_pair_forces_a_pass_did_not_keep_panics_in_a_debug_build() {
+    let mut w = shared().world.clone();
+    w.skip_pair_forces_once();
+    w.step().unwrap();
+    let _ = w.contacts().count();
+}
+
 #[test]
 fn bad_stage_settings_are_refused() {
     let s = shared();

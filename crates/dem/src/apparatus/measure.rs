@@ -511,8 +511,8 @@ pub fn balance(w: &World, b: &Boundary) -> Balance {
             free += 1;
         }
     }
-    let fc = w.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
-    let (fn_sum, loaded) = w.pairs.out.iter().filter(|o| o.fn_ > 0.0).fold((0.0, 0usize), |(s, n), o| (s + o.fn_, n + 1));
+    let fc = w.pair_forces().iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+    let (fn_sum, loaded) = w.pair_forces().iter().filter(|o| o.fn_ > 0.0).fold((0.0, 0usize), |(s, n), o| (s + o.fn_, n + 1));
     let ratio = if fc > 0.0 { fu / fc } else { f64::INFINITY };
     let mean_ratio = if fn_sum > 0.0 && free > 0 { (fu_sum / free as f64) / (fn_sum / loaded as f64) } else { f64::INFINITY };
     Balance { max_unbalanced: fu, max_contact_force: fc, ratio, mean_ratio, max_speed: vmax, quasi_static: ratio < 0.01 }

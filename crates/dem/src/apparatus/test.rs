@@ -87,6 +87,16 @@ enum Phase {
     Relaxing { cycles: u64, end: Option<EndReason> },
 }
 
+/// An extract is due after stage cycle `sc`.
+fn extract_due(st: &Stage, sc: u64) -> bool {
+    st.extract_every > 0 && sc.is_multiple_of(st.extract_every)
+}
+
+/// The end condition, a cycle count, that stage cycle `sc` meets.
+fn cycles_end(st: &Stage, sc: u64) -> Option<usize> {
+    st.until.iter().position(|u| matches!(u, EndCondition::Cycles(n) if sc >= *n))
+}
+
 /// A running test.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TestRun {
@@ -271,13 +281,31 @@ impl TestRun {
         }
     }
 
+    /// Whether the boundary is refreshed after stage cycle `sc` (its stress (4.16) measured,
+    /// the servo and the end conditions judged).
+    fn refresh_due(&self, sc: u64) -> bool {
+        sc.is_multiple_of(self.apparatus.update_every)
+    }
+
+    /// Whether anything after stage cycle `sc` reads the pair forces of its pass: a refresh,
+    /// an extract, or the stage's end by a cycle count or its cap (then a snapshot may be
+    /// taken). Relaxation cycles are not judged here: they always keep them.
+    fn reads_pair_forces_after(&self, sc: u64) -> bool {
+        let st = &self.stages[self.stage];
+        self.refresh_due(sc) || extract_due(st, sc) || sc >= st.max_cycles || cycles_end(st, sc).is_some()
+    }
+
     fn run_cycle(&mut self) -> Result<(), TestError> {
+        if !self.reads_pair_forces_after(self.stage_cycles + 1) {
+            // The next reads follow a cycle that keeps them (`World::skip_pair_forces_once`).
+            self.world.skip_pair_forces_once();
+        }
         self.apparatus.cycle(&mut self.world)?;
         self.stage_cycles += 1;
         let sc = self.stage_cycles;
         let st = &self.stages[self.stage];
         let mut end: Option<EndReason> = None;
-        if sc.is_multiple_of(self.apparatus.update_every) {
+        if self.refresh_due(sc) {
             self.apparatus.refresh(&mut self.world);
             let every = self.apparatus.update_every;
             let active = self.active.as_mut().expect("stage begun");
@@ -294,7 +322,7 @@ impl TestRun {
                 }
             }
             end = self.check_end(sc).map(EndReason::Condition);
-        } else if let Some(k) = st.until.iter().position(|u| matches!(u, EndCondition::Cycles(n) if sc >= *n)) {
+        } else if let Some(k) = cycles_end(st, sc) {
             end = Some(EndReason::Condition(k));
         }
         if end.is_none() && sc >= st.max_cycles {
@@ -306,8 +334,7 @@ impl TestRun {
             // A stage shorter than the watch's span still may not end off its target.
             return Err(self.servo_lost(since));
         }
-        let extract_due = st.extract_every > 0 && sc.is_multiple_of(st.extract_every);
-        if end.is_some() || extract_due {
+        if end.is_some() || extract_due(st, sc) {
             self.request_extract(end)?;
         }
         Ok(())

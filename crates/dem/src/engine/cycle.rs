@@ -56,6 +56,7 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
     g: [f64; 2],
     tasks: usize,
     terms: &DampTerms,
+    keep_out: bool,
     clock: &mut Clock,
 ) -> (f64, f64) {
     let n = d.kin.len();
@@ -92,6 +93,7 @@ pub(crate) fn run<const DAMP: bool, const FRIC: bool, const PERIODIC: bool, cons
         g,
         terms: *terms,
         prefetch: pairs.slots.len() >= PREFETCH_MIN_PAIRS,
+        keep_out,
     };
     let tasks = tasks.clamp(1, blocks.max(1));
     if tasks == 1 {
@@ -271,6 +273,8 @@ struct Shared<'a> {
     terms: DampTerms,
     /// Prefetch the pair streams ([`PF`]): the scene is larger than the caches.
     prefetch: bool,
+    /// Write each pair's force to `out` (for measurement; `World::skip_pair_forces_once`).
+    keep_out: bool,
 }
 
 // SAFETY: the raw pointers are used under the block discipline of the module docs.
@@ -414,7 +418,9 @@ impl Shared<'_> {
         f.fn_.store(&mut fnorm);
         for l in 0..W::N {
             let (i, j) = (ia[l], ib[l]);
-            out[q + l] = PairForce { fn_: fnorm[l], ft: ft[l] };
+            if self.keep_out {
+                out[q + l] = PairForce { fn_: fnorm[l], ft: ft[l] };
+            }
             // SAFETY: lo ≤ i < hi = lo + force.len() (above).
             let fi = unsafe { force.get_unchecked_mut(i - lo) };
             fi[0] += fx[l];
@@ -577,7 +583,7 @@ mod tests {
             for _ in 0..n {
                 let mut none = None;
                 let mut clock = Clock::new(&mut none);
-                run::<false, true, true, false>(&mut w.discs, &mut w.pairs, law, dt, [0.0; 2], tasks, &terms, &mut clock);
+                run::<false, true, true, false>(&mut w.discs, &mut w.pairs, law, dt, [0.0; 2], tasks, &terms, true, &mut clock);
             }
         });
         w.state_digest()

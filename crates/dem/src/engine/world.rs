@@ -103,6 +103,22 @@ pub struct World {
     /// Phase timing, when on.
     #[serde(skip)]
     timing: Option<PhaseTimes>,
+    /// The pair forces kept for measurement (`Pairs::out`) and their bookkeeping: see
+    /// [`World::skip_pair_forces_once`].
+    #[serde(skip)]
+    pair_forces: PairForcesKept,
+}
+
+/// Whether the force pass keeps each pair's force for measurement ([`World::contacts`], the
+/// out-of-balance ratio), which nothing in the cycle itself reads.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct PairForcesKept {
+    /// The next force pass may leave them unwritten.
+    skip_next: bool,
+    /// The last force pass left them unwritten: they are an older pass's.
+    stale: bool,
+    /// Every pass keeps them, whatever is asked ([`World::keep_pair_forces`]).
+    always: bool,
 }
 
 impl World {
@@ -134,6 +150,7 @@ impl World {
             disp_bound: f64::INFINITY,
             stale: true,
             timing: None,
+            pair_forces: PairForcesKept::default(),
         };
         w.set_time_step_fraction(0.2)?;
         Ok(w)
@@ -454,6 +471,36 @@ impl World {
         self.timing
     }
 
+    /// The next cycle's force pass need not keep the pair forces that [`World::contacts`],
+    /// [`World::loaded_contacts`], [`World::pair_forces`] and [`World::unbalanced`] read, for
+    /// a caller that reads none of them before the cycle after it (a test between two of its
+    /// measurements, [`crate::apparatus::test::TestRun`]): their writes are 16 bytes per pair
+    /// and cycle that nothing in the cycle reads (measured, in-process pairs of one thread:
+    /// 1.036× the rate at 1000 discs, 1.04–1.07× at 1e5–1e6). Every later pass keeps them
+    /// again unless asked anew. Reading them after a pass that skipped them is a bug (a debug
+    /// build panics).
+    pub fn skip_pair_forces_once(&mut self) {
+        self.pair_forces.skip_next = !self.pair_forces.always;
+    }
+
+    /// Keep the pair forces in every pass, whatever [`World::skip_pair_forces_once`] asks (to
+    /// check that skipping them changes nothing).
+    pub fn keep_pair_forces(&mut self, always: bool) {
+        self.pair_forces.always = always;
+        self.pair_forces.skip_next &= !always;
+    }
+
+    /// Each pair's force from the last force pass (in pair order, zero for pairs that did not
+    /// touch), what measurements sum.
+    pub fn pair_forces(&self) -> &[PairForce] {
+        debug_assert!(
+            !self.pair_forces.stale,
+            "cycle {}: the pair forces were read after a force pass that did not keep them (skip_pair_forces_once)",
+            self.cycle
+        );
+        &self.pairs.out
+    }
+
     /// One calculation cycle.
     pub fn step(&mut self) -> Result<(), DemError> {
         let t0 = self.timing.map(|_| std::time::Instant::now());
@@ -496,9 +543,13 @@ impl World {
         r
     }
 
-    /// Run `n` cycles, stopping at the first numerical failure.
+    /// Run `n` cycles, stopping at the first numerical failure. Only the last pass keeps the
+    /// pair forces (nothing can read the others': [`World::skip_pair_forces_once`]).
     pub fn run(&mut self, n: u64) -> Result<(), DemError> {
-        for _ in 0..n {
+        for k in 0..n {
+            if k + 1 < n {
+                self.skip_pair_forces_once();
+            }
             self.step()?;
         }
         Ok(())
@@ -514,8 +565,10 @@ impl World {
         let (dt, g) = (self.params.dt, self.params.gravity);
         let p = &self.params;
         let terms = DampTerms { alpha: if p.alpha_relative { p.alpha } else { 0.0 }, field: self.reference, local: p.local_alpha };
+        let keep = !std::mem::take(&mut self.pair_forces.skip_next);
+        self.pair_forces.stale = !keep;
         let mut clock = Clock::new(&mut self.timing);
-        crate::engine::cycle::run::<DAMP, FRIC, PERIODIC, GRAV>(&mut self.discs, &mut self.pairs, law, dt, g, tasks, &terms, &mut clock)
+        crate::engine::cycle::run::<DAMP, FRIC, PERIODIC, GRAV>(&mut self.discs, &mut self.pairs, law, dt, g, tasks, &terms, keep, &mut clock)
     }
 
     /// Per-cycle and periodic health checks.
@@ -623,7 +676,7 @@ impl World {
 
     fn contacts_where<'a>(&'a self, keep: impl Fn(&PairForce) -> bool + 'a) -> impl Iterator<Item = Contact> + 'a {
         let pairs = &self.pairs;
-        pairs.keys.iter().zip(&pairs.out).enumerate().filter(move |(_, (_, o))| keep(o)).filter_map(move |(p, (&(i, j), o))| {
+        pairs.keys.iter().zip(self.pair_forces()).enumerate().filter(move |(_, (_, o))| keep(o)).filter_map(move |(p, (&(i, j), o))| {
             let (a, b) = (&self.discs.kin[i as usize], &self.discs.kin[j as usize]);
             let s = pairs.shift(p);
             let (dx, dy) = (b.x - a.x + s[0], b.y - a.y + s[1]);
@@ -675,7 +728,7 @@ impl World {
                 fmax = fmax.max((f[0] * f[0] + f[1] * f[1]).sqrt());
             }
         }
-        let cmax = self.pairs.out.iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
+        let cmax = self.pair_forces().iter().map(|o| o.fn_.hypot(o.ft)).fold(0.0, f64::max);
         (fmax, cmax)
     }
 
