@@ -149,7 +149,9 @@ pub struct SampleReport {
     /// Solid fraction after geometric pre-compaction (discs' area over the hull's).
     pub solid_fraction_geometric: f64,
     /// Cycles of each compaction stage and why it ended (a re-run of the last two stages,
-    /// when the relaxed stress was off by more than 2%, adds entries).
+    /// when the relaxed stress was off by more than 2%, adds entries). A stage's relaxation
+    /// cycles are not counted (as in [`TestRun::stage_cycles`]), so the frozen-boundary
+    /// relaxation stage counts 1.
     pub stage_cycles: Vec<u64>,
     pub stage_ends: Vec<crate::apparatus::test::EndReason>,
     /// The final measurement.
@@ -719,15 +721,12 @@ impl Finishing {
                 Event::Progress => return Ok(None),
                 Event::Extract(m) => self.last = Some(*m),
                 Event::StageDone { reason, .. } => {
-                    if self.round == 0 {
-                        self.stage_cycles.push(self.run.stage_cycles);
-                    }
+                    // Every round's stages, as `stage_ends` has them (a re-compaction round
+                    // was listed by its last stage alone, the relaxation's one cycle).
+                    self.stage_cycles.push(self.run.stage_cycles);
                     self.stage_ends.push(reason);
                 }
                 Event::Finished(_) => {
-                    if self.round > 0 {
-                        self.stage_cycles.push(self.run.stage_cycles);
-                    }
                     let last = self.last.as_ref().ok_or_else(|| SampleError::Invalid("no final measurement".into()))?;
                     // A sample still creeping when the friction stage ended loses stress when
                     // the boundary is frozen (measured: 40% for 4000 discs). Servo and relax
@@ -841,6 +840,9 @@ mod tests {
             if mu == 0.5 {
                 let s = whole.as_ref().expect("μ = 0.5 makes a sample");
                 assert!(s.report.stage_cycles.len() > 4, "a re-compaction round ran: {:?}", s.report.stage_cycles);
+                // Every stage of every round is listed with its end.
+                assert_eq!(s.report.stage_cycles.len(), s.report.stage_ends.len(), "{:?}", s.report.stage_cycles);
+                assert!(s.report.stage_cycles.iter().filter(|&&c| c > 1).count() > 3, "{:?}", s.report.stage_cycles);
                 assert_eq!(f.advance(1).unwrap().map(|s| s.world.cycle), Some(s.world.cycle), "done stays done");
             } else {
                 assert!(matches!(whole, Err(SampleError::NotConverged { .. })), "μ = 0.1 is refused: {:?}", whole.as_ref().err());
