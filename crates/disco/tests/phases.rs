@@ -14,8 +14,10 @@ const LIMIT: Duration = Duration::from_secs(180);
 #[test]
 fn status_shows_the_phase_and_progress_that_moves_in_every_phase() {
     let d = tempfile::tempdir().unwrap();
-    // A 200-disc sample takes a few seconds to prepare, and as long to load to εt = 6%.
-    let c = campaign(d.path(), "phases", 200, 0.06, "0.5", "");
+    // A 200-disc sample takes a few seconds to prepare, and about as long to load to εt = 25%:
+    // progress is published every second (the heartbeat), so each phase must last several.
+    // (To εt = 6% the loading took under a second at a fast hour, and showed one value.)
+    let c = campaign(d.path(), "phases", 200, 0.25, "0.5", "");
     let db = d.path().join("p.sqlite");
     let mut run = Proc::start(d.path(), "run", &["run", s(&c), "--db", s(&db), "--workers", "1"]);
     // (phase, cycle, total, stage, when) of each poll while running.
