@@ -475,8 +475,9 @@ impl World {
     /// [`World::loaded_contacts`], [`World::pair_forces`] and [`World::unbalanced`] read, for
     /// a caller that reads none of them before the cycle after it (a test between two of its
     /// measurements, [`crate::apparatus::test::TestRun`]): their writes are 16 bytes per pair
-    /// and cycle that nothing in the cycle reads (measured, in-process pairs of one thread:
-    /// 1.036× the rate at 1000 discs, 1.04–1.07× at 1e5–1e6). Every later pass keeps them
+    /// and cycle that nothing in the cycle reads (measured in one process, keeping them in
+    /// every pass against this, one thread: 1.028× the rate at 1000 discs, 1.063× at 1e5,
+    /// 1.045× at 1e6; docs/performance.md). Every later pass keeps them
     /// again unless asked anew. Reading them after a pass that skipped them is a bug (a debug
     /// build panics).
     pub fn skip_pair_forces_once(&mut self) {

@@ -20,7 +20,7 @@
 //! loses at most `--checkpoint-secs` of it and SIGTERM stops it within a slice.
 //!
 //! Stages that a job shares with others of its campaign (the same sample, settings and first
-//! stages) are run once and taken by the others with their state: [`shared`].
+//! stages) are run once and taken by the others with their state: `shared.rs`.
 //!
 //! Progress (`disco status`): phase `preparing` counts the preparation's cycles (its total is
 //! not known in advance: stages end on conditions), phase `loading` counts the test's cycles
@@ -638,7 +638,7 @@ fn run_stages(
             Event::Extract(m) => {
                 let (e, h) = extract_row(&st.run, &m, bins);
                 st.extracts.push(e.clone());
-                st.send(sink, Sent::Extract(e, h))?;
+                st.send(sink, Sent::Extract(Box::new(e), h))?;
                 if snapshot::due_at_extract(&job.extract.snapshots, &st.extracts) {
                     let s = Snapshot::capture(&st.run, m.cycle, m.stage as u32);
                     st.send_snapshot(sink, s);

@@ -8,14 +8,12 @@
 //! its sink meanwhile ([`State::sent`]), and stores the record with its state at their end
 //! under [`store_key`], in the prepared-sample store. The others send the record
 //! through their own sinks (as the jobs they are) and go on from the state with their own
-//! stages ([`TestRun::continue_with`]). So a job's rows are the same whether it ran its
+//! stages ([`disco_dem::apparatus::test::TestRun::continue_with`]). So a job's rows are the same whether it ran its
 //! shared stages or took them, and it takes them only whole: a job interrupted within them
 //! resumes its own run (its checkpoint holds the record), and the store's lock and the claim
 //! order keep a second worker from running them too (`queue::claim`, `scheduler::sink`).
 
 use serde::{Deserialize, Serialize};
-
-use disco_dem::apparatus::test::TestRun;
 
 use super::{State, fatal, next_stage, run_stages};
 use crate::executor::{JobError, JobSink, Phase};
@@ -32,7 +30,7 @@ pub(super) fn store_key(job: &JobSpec, k: usize) -> String {
 /// One thing a job sent through its sink.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(super) enum Sent {
-    Extract(Extract, Vec<Histogram>),
+    Extract(Box<Extract>, Vec<Histogram>),
     /// A snapshot as the database stores it ([`Snapshot::encode`]).
     Snapshot { cycle: u64, stage: u32, data: Vec<u8> },
     Stage(StageEvent),
@@ -41,7 +39,7 @@ pub(super) enum Sent {
 impl Sent {
     pub(super) fn send(self, sink: &mut dyn JobSink) -> Result<(), JobError> {
         match self {
-            Sent::Extract(e, h) => sink.extract(e, h),
+            Sent::Extract(e, h) => sink.extract(*e, h),
             Sent::Snapshot { cycle, stage, data } => {
                 sink.snapshot(Snapshot::decode(&data, cycle, stage).map_err(fatal)?);
             }
@@ -143,8 +141,7 @@ fn take(job: &JobSpec, st: &mut State, sink: &mut dyn JobSink, k: usize, stored:
     }
     let own = std::mem::take(&mut st.run.stages);
     *st = state;
-    let run: &mut TestRun = &mut st.run;
-    run.continue_with(own).map_err(fatal)?;
+    st.run.continue_with(own).map_err(fatal)?;
     st.cycles_total = super::expected_end(job, st.load_start).max(st.run.cycle());
     tracing::info!(stages = k, sent = n, cycle = st.run.cycle(), "shared stages taken from the store");
     Ok(())
